@@ -1,0 +1,29 @@
+"""sma-gym: a Gymnasium testbed of a robotic arm actuated by a shape-memory-alloy wire.
+
+``import sma_gym`` registers the environments; it imports neither torch nor python-control.
+"""
+
+from importlib import import_module
+
+from gymnasium.envs.registration import register, registry
+
+from sma_gym.params import SMAArmParams
+from sma_gym.rewards import RewardWeights
+from sma_gym.tasks import TASKS, Reference
+
+__all__ = ["TASKS", "Reference", "RewardWeights", "SMAArmEnv", "SMAArmParams", "plot_episode"]
+__version__ = "0.1.0"
+
+ENV_IDS = ("SMAArm-v0",)
+
+if "SMAArm-v0" not in registry:
+    register(id="SMAArm-v0", entry_point="sma_gym.env:SMAArmEnv")
+
+# The env pulls in numba and scipy (≈ 0.4 s): load it on first use, not on import.
+_LAZY = {"SMAArmEnv": "sma_gym.env", "plot_episode": "sma_gym.plotting"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'sma_gym' has no attribute {name!r}")

@@ -1,0 +1,83 @@
+"""The quasi-static hysteresis loop of the plant (MODEL.md §5), driven through the real plant.
+
+The wire temperature is made to follow a slow triangular ramp by choosing the voltage from the
+heat balance (feed-forward of the ramp rate plus a stiff proportional correction), so the loop
+comes from the same physics core as the environment, not from the algebraic curves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sma_gym import physics
+from sma_gym.params import SMAArmParams
+
+__all__ = ["QuasiStaticLoop", "quasi_static_loop", "stroke_crossings"]
+
+
+@dataclass(frozen=True)
+class QuasiStaticLoop:
+    """Samples of a quasi-static loop: heating flags, T (°C), θ (rad), σ (Pa), ξ, each (n,)."""
+
+    heating: np.ndarray
+    temperature: np.ndarray
+    theta: np.ndarray
+    sigma: np.ndarray
+    xi: np.ndarray
+
+
+def _voltage_for(T: float, T_dot: float, p: SMAArmParams) -> float:
+    power = p.heat_capacity * T_dot + (p.h0 + p.h2 * T * T) * p.surface_area * (T - p.T_amb)
+    return min(math.sqrt(max(power, 0.0) * p.resistance), p.V_max)
+
+
+def quasi_static_loop(
+    params: SMAArmParams | None = None,
+    T_top: float = 110.0,
+    T_bottom: float = 30.0,
+    T_reverse: float | None = None,
+    rate: float = 0.1,
+    dt: float = 0.01,
+    sim_dt: float = 0.001,
+) -> QuasiStaticLoop:
+    """Ramp T from T_amb up to ``T_top`` and down to ``T_bottom`` at ``rate`` (°C/s).
+
+    With ``T_reverse``, the heating ramp turns back at T_reverse instead (a minor loop) and the
+    cooling ramp turns up again at T_bottom to T_top (a second heating branch).
+    """
+    p = SMAArmParams() if params is None else params
+    core = p.core_vector()
+    x = p.cold_state()
+    mem = physics.initial_memories(x, core)
+    n_sub = round(dt / sim_dt)
+    legs = [T_top, T_bottom] if T_reverse is None else [T_reverse, T_bottom, T_top]
+    target, rows = p.T_amb, []
+    for end in legs:
+        direction = 1.0 if end > target else -1.0
+        while (end - target) * direction > 0:
+            target += direction * rate * dt
+            T_dot = direction * rate + 5.0 * (target - x[2])
+            physics.advance(x, mem, _voltage_for(x[2], T_dot, p), n_sub, dt / n_sub, core)
+            rows.append((direction > 0, x[2], x[0], x[3], x[4]))
+    a = np.array(rows)
+    return QuasiStaticLoop(a[:, 0].astype(bool), a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+
+
+def stroke_crossings(loop: QuasiStaticLoop, fractions=(0.1, 0.5, 0.9)) -> dict[str, list[float]]:
+    """Temperatures (°C) where each branch first passes the given fractions of the stroke.
+
+    The stroke runs from the first sample's angle (cold) to the largest angle on the loop.
+    """
+    cold, hot = loop.theta[0], loop.theta.max()
+    out = {"heating": [], "cooling": []}
+    for branch, sign in (("heating", 1.0), ("cooling", -1.0)):
+        mask = loop.heating if branch == "heating" else ~loop.heating
+        theta, temperature = loop.theta[mask], loop.temperature[mask]
+        for f in fractions:
+            level = cold + f * (hot - cold)
+            hits = np.flatnonzero(sign * (theta - level) >= 0)
+            out[branch].append(float(temperature[hits[0]]) if hits.size else math.nan)
+    return out

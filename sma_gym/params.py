@@ -1,0 +1,186 @@
+"""Physical parameters of the SMA-wire arm (MODEL.md §4).
+
+Source tags: [D] Dynalloy Flexinol datasheet TCF1140, [L] SMA literature (Elahinia &
+Ashrafiuon 2002, Liang & Rogers 1990), [C] chosen for a 48 g arm on a 5 V supply.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sma_gym._coerce import coerce_dataclass
+
+__all__ = ["SMAArmParams", "as_params"]
+
+
+@dataclass(frozen=True)
+class SMAArmParams:
+    """Parameters of the wire, the arm and the supply. SI units, temperatures in °C.
+
+    | field | default | unit | source | meaning |
+    |---|---|---|---|---|
+    | d | 0.51e-3 | m | [D] | wire diameter (0.020") |
+    | l0 | 0.30 | m | [C] | wire length |
+    | rho | 6450 | kg/m³ | [D] | density |
+    | c_p | 837.4 | J/(kg K) | [D] | specific heat |
+    | r_e | 4.3 | Ω/m | [D] | resistance per length (R = 1.29 Ω) |
+    | h0 | 20 | W/(m² K) | [L] | convection coefficient, constant part (40: "calibrated") |
+    | h2 | 1e-3 | W/(m² K³) | [L] | convection, quadratic part: h = h0 + h2 T² (T in °C) |
+    | T_amb | 25 | °C | [C] | ambient temperature |
+    | A_s0, A_f | 68, 78 | °C | [D] | austenite start / finish at zero stress (LT alloy) |
+    | M_s, M_f | 52, 42 | °C | [D] | martensite start / finish at zero stress |
+    | C_A, C_M | 10.3e6 | Pa/°C | [L] | stress influence coefficients |
+    | E | 75e9 | Pa | [L] | Young's modulus |
+    | Omega | −1.12e9 | Pa | [L] | phase-transformation coefficient (−E ε0, ε0 ≈ 1.49 %) |
+    | Theta | 0.55e6 | Pa/°C | [L] | thermoelastic coefficient |
+    | r | 6.0e-3 | m | [C] | pulley radius |
+    | J | 5.25e-4 | kg m² | [C] | arm inertia about the joint |
+    | b | 0.03 | N m s/rad | [C] | joint viscous damping |
+    | m_load, r_load | 0.030, 0.15 | kg, m | [C] | gravity load and its lever arm |
+    | g | 9.81 | m/s² | | gravitational acceleration |
+    | k_s | 0.10 | N m/rad | [C] | torsion-spring stiffness |
+    | theta_s0 | −1.16 | rad | [C] | torsion-spring rest angle (preload) |
+    | c_s | 0 | N m s/rad | [C] | torsion-spring damping |
+    | theta_cold | −0.35 | rad | [C] | arm angle of the cold equilibrium (ξ = 1, T = T_amb) |
+    | V_max | 5.0 | V | [C] | supply voltage |
+    | T_max | 120 | °C | [C] | safety limit (Flexinol loses its memory when overheated) |
+    | sigma_max | 172e6 | Pa | [D] | recommended maximum stress |
+
+    Derived quantities (`resistance`, `wire_mass`, `surface_area`, `cross_section`, ...) are
+    properties. `SMAArmParams().replace(h0=40.0)` gives a variant.
+    """
+
+    d: float = 0.51e-3
+    l0: float = 0.30
+    rho: float = 6450.0
+    c_p: float = 837.4
+    r_e: float = 4.3
+    h0: float = 20.0
+    h2: float = 1e-3
+    T_amb: float = 25.0
+    A_s0: float = 68.0
+    A_f: float = 78.0
+    M_s: float = 52.0
+    M_f: float = 42.0
+    C_A: float = 10.3e6
+    C_M: float = 10.3e6
+    E: float = 75e9
+    Omega: float = -1.12e9
+    Theta: float = 0.55e6
+    r: float = 6.0e-3
+    J: float = 5.25e-4
+    b: float = 0.03
+    m_load: float = 0.030
+    r_load: float = 0.15
+    g: float = 9.81
+    k_s: float = 0.10
+    theta_s0: float = -1.16
+    c_s: float = 0.0
+    theta_cold: float = -0.35
+    V_max: float = 5.0
+    T_max: float = 120.0
+    sigma_max: float = 172e6
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"SMAArmParams.{f.name} must be a real number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"SMAArmParams.{f.name} must be finite, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+        positive = ("d", "l0", "rho", "c_p", "r_e", "C_A", "C_M", "E", "r", "J", "V_max")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"SMAArmParams.{name} must be > 0, got {getattr(self, name)!r}")
+        nonneg = ("h0", "h2", "b", "m_load", "r_load", "g", "k_s", "c_s")
+        for name in nonneg:
+            if getattr(self, name) < 0:
+                raise ValueError(f"SMAArmParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.A_f > self.A_s0:
+            raise ValueError(f"need A_f > A_s0, got A_s0={self.A_s0}, A_f={self.A_f}")
+        if not self.M_s > self.M_f:
+            raise ValueError(f"need M_s > M_f, got M_f={self.M_f}, M_s={self.M_s}")
+        if self.Omega >= 0:
+            raise ValueError(f"SMAArmParams.Omega must be < 0 (wire contracts), got {self.Omega}")
+
+    def replace(self, **changes: float) -> SMAArmParams:
+        """A copy with some fields changed (validated like the constructor)."""
+        return dataclasses.replace(self, **changes)
+
+    # Derived quantities --------------------------------------------------------------------
+    @property
+    def cross_section(self) -> float:
+        """Wire cross-section π d²/4 (m²)."""
+        return math.pi * self.d**2 / 4.0
+
+    @property
+    def resistance(self) -> float:
+        """Whole-wire electrical resistance r_e l0 (Ω)."""
+        return self.r_e * self.l0
+
+    @property
+    def wire_mass(self) -> float:
+        """Wire mass ρ (π d²/4) l0 (kg)."""
+        return self.rho * self.cross_section * self.l0
+
+    @property
+    def surface_area(self) -> float:
+        """Lateral surface π d l0 (m²)."""
+        return math.pi * self.d * self.l0
+
+    @property
+    def heat_capacity(self) -> float:
+        """Wire heat capacity m_w c_p (J/K)."""
+        return self.wire_mass * self.c_p
+
+    @property
+    def sigma_cold(self) -> float:
+        """Wire stress at the cold equilibrium θ = theta_cold, ω = 0 (Pa)."""
+        th = self.theta_cold
+        torque = self.m_load * self.g * self.r_load * math.cos(th) + self.k_s * (th - self.theta_s0)
+        return torque / (self.cross_section * self.r)
+
+    def cold_state(self) -> np.ndarray:
+        """Cold equilibrium `[θ, ω, T, σ, ξ]` = `[theta_cold, 0, T_amb, sigma_cold, 1]`."""
+        return np.array([self.theta_cold, 0.0, self.T_amb, self.sigma_cold, 1.0])
+
+    def core_vector(self) -> np.ndarray:
+        """The float64 vector that the physics core reads (layout in `sma_gym.physics`)."""
+        return np.array(
+            [
+                1.0 / self.heat_capacity,
+                1.0 / self.resistance,
+                self.surface_area,
+                self.h0,
+                self.h2,
+                self.T_amb,
+                math.pi / (self.A_f - self.A_s0),
+                math.pi / (self.M_s - self.M_f),
+                self.A_s0,
+                self.M_f,
+                self.C_A,
+                self.C_M,
+                self.E,
+                self.Omega,
+                self.Theta,
+                self.r / self.l0,
+                1.0 / self.J,
+                self.b + self.c_s,
+                self.m_load * self.g * self.r_load,
+                self.k_s,
+                self.theta_s0,
+                self.cross_section * self.r,
+            ]
+        )
+
+
+def as_params(value: SMAArmParams | Mapping[str, Any] | None) -> SMAArmParams:
+    """Accept an `SMAArmParams`, a dict of field overrides, or None (defaults)."""
+    return coerce_dataclass(SMAArmParams, value, "SMAArmParams")

@@ -1,0 +1,64 @@
+"""The reward of the tracking task, its weights and their defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from sma_gym._coerce import coerce_dataclass
+
+__all__ = ["RewardWeights", "as_reward_weights", "step_reward"]
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the per-step reward (see :func:`step_reward`).
+
+    tracking: weight of the tracking term; tracking_scale: error (rad) at which it reaches 0;
+    power: weight of (V/V_max)²; over_temperature: weight of the soft penalty that ramps from 0
+    at T_max − warning_band to 1 at T_max (warning_band in °C); termination: one-off penalty
+    when the episode ends on over-temperature.
+    """
+
+    tracking: float = 1.0
+    tracking_scale: float = 0.25
+    power: float = 0.05
+    over_temperature: float = 1.0
+    warning_band: float = 20.0
+    termination: float = 100.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise ValueError(f"reward weight {f.name} must be a finite number >= 0, got {value!r}")
+        if self.tracking_scale <= 0 or self.warning_band <= 0:
+            raise ValueError("reward tracking_scale and warning_band must be > 0")
+
+
+def as_reward_weights(value: RewardWeights | Mapping[str, Any] | None) -> RewardWeights:
+    """Accept `RewardWeights`, a dict of overrides, or None (defaults)."""
+    return coerce_dataclass(RewardWeights, value, "reward")
+
+
+def step_reward(
+    error: float,
+    voltage: float,
+    temperature: float,
+    terminated: bool,
+    w: RewardWeights,
+    v_max: float,
+    t_max: float,
+) -> float:
+    """r = w_t (1 − min(|e|/scale, 1)) − w_p (V/V_max)² − w_T clip((T − T_max + band)/band, 0, 1)
+    − w_term [terminated].
+
+    The tracking term is positive, so ending an episode early never pays.
+    """
+    track = 1.0 - min(abs(error) / w.tracking_scale, 1.0)
+    heat = min(max((temperature - t_max + w.warning_band) / w.warning_band, 0.0), 1.0)
+    u = voltage / v_max
+    r = w.tracking * track - w.power * u * u - w.over_temperature * heat
+    return r - w.termination if terminated else r

@@ -1,0 +1,95 @@
+"""Reference generators: what the arm is asked to track.
+
+A task draws a :class:`Reference` for one episode from its own random generator. References
+ask only for what the physics can deliver: levels inside the static stroke less a margin
+(:func:`sma_gym.statics.reachable_range`) and downward steps held long enough for natural
+cooling, which cannot be forced (about 20 s from the hot end back to mid-stroke at 0 V).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["TASKS", "TASK_SECONDS", "Reference", "make_reference"]
+
+HEATING_HOLD_S = 10.0  # an upward step: heating is fast (5 V heats at ≈ 50 °C/s)
+COOLING_HOLD_S = 30.0  # a downward step: cool through the ≈ 26 °C hysteresis, then move
+MIN_STEP_RAD = 0.1
+
+
+@dataclass(frozen=True)
+class Reference:
+    """θ_ref(t) = levels[k] for times[k] ≤ t < times[k+1], plus amplitude·(−cos(2π t/period)).
+
+    times (s) start at 0 and increase; levels in rad. A zero amplitude gives pure steps.
+    """
+
+    times: np.ndarray
+    levels: np.ndarray
+    amplitude: float = 0.0
+    period: float = 1.0
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        k = np.searchsorted(self.times, t, side="right") - 1
+        value = self.levels[np.clip(k, 0, len(self.levels) - 1)]
+        if self.amplitude:
+            value = value - self.amplitude * np.cos(2.0 * np.pi * t / self.period)
+        return value
+
+    @classmethod
+    def constant(cls, value: float) -> Reference:
+        return cls(np.zeros(1), np.array([float(value)]))
+
+
+def _setpoint(rng: np.random.Generator, low: float, high: float, cold: float, seconds: float) -> Reference:
+    return Reference.constant(rng.uniform(low, high))
+
+
+def _steps(rng: np.random.Generator, low: float, high: float, cold: float, seconds: float) -> Reference:
+    """Alternating steps, the first up from the cold start; up held 10 s, down held 30 s."""
+    times, levels = [0.0], [rng.uniform(low + MIN_STEP_RAD, high)]
+    t, down = HEATING_HOLD_S, True
+    while t < seconds:
+        prev = levels[-1]
+        if down and prev - MIN_STEP_RAD <= low:
+            down = False
+        elif not down and prev + MIN_STEP_RAD >= high:
+            down = True
+        level = rng.uniform(low, prev - MIN_STEP_RAD) if down else rng.uniform(prev + MIN_STEP_RAD, high)
+        times.append(t)
+        levels.append(level)
+        t += COOLING_HOLD_S if down else HEATING_HOLD_S
+        down = not down
+    return Reference(np.array(times), np.array(levels))
+
+
+def _sine(rng: np.random.Generator, low: float, high: float, cold: float, seconds: float) -> Reference:
+    """A slow sine that starts at its bottom: period 45–75 s, within the reachable range."""
+    centre, half = 0.5 * (low + high), 0.5 * (high - low)
+    amplitude = rng.uniform(0.5, 1.0) * half
+    return Reference(np.zeros(1), np.array([centre]), amplitude=amplitude, period=rng.uniform(45.0, 75.0))
+
+
+def _hold(rng: np.random.Generator, low: float, high: float, cold: float, seconds: float) -> Reference:
+    """Stay at the cold angle, where the arm starts (reset's ``reference`` option overrides)."""
+    return Reference.constant(cold)
+
+
+TASKS: dict[str, Callable[..., Reference]] = {
+    "setpoint": _setpoint,
+    "steps": _steps,
+    "sine": _sine,
+    "hold": _hold,
+}
+TASK_SECONDS = {"setpoint": 20.0, "steps": 50.0, "sine": 60.0, "hold": 20.0}
+
+
+def make_reference(
+    task: str, rng: np.random.Generator, reachable: np.ndarray, cold: float, seconds: float
+) -> Reference:
+    """Draw one episode's reference for ``task`` inside ``reachable`` = [low, high] (rad)."""
+    return TASKS[task](rng, float(reachable[0]), float(reachable[1]), cold, seconds)
