@@ -11,7 +11,6 @@ import statistics
 import time
 
 import gymnasium as gym
-import numpy as np
 
 
 def steps_per_second(env_id: str, n_steps: int, repeats: int, **kwargs) -> float:

@@ -35,9 +35,8 @@ def run(args: argparse.Namespace) -> int:
     err = np.degrees(a["theta"] - a["reference"])
     energy = float(np.sum(a["voltage"][1:] ** 2) / env.unwrapped.params.resistance * env.unwrapped.dt)
     print(f"SMAArm-v0, task {args.task!r}, seed {args.seed}: {len(infos) - 1} steps, return {total:.1f}")
-    print(
-        f"  tracking RMSE {np.sqrt(np.mean(err**2)):.2f} deg, peak T {a['T'].max():.1f} °C, energy {energy:.1f} J"
-    )
+    rmse = np.sqrt(np.mean(err**2))
+    print(f"  tracking RMSE {rmse:.2f} deg, peak T {a['T'].max():.1f} °C, energy {energy:.1f} J")
     plot_episode(infos, args.out / "demo_episode.png", title="sma-gym demo: bang-bang on the measured angle")
     print(f"  plot: {args.out / 'demo_episode.png'}")
     return 0
