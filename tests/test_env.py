@@ -1,0 +1,298 @@
+"""SMAArm-v0: the Gymnasium contract, determinism, bad input, options, tasks, pictures."""
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import sma_gym
+from sma_gym import SMAArmEnv, SMAArmParams
+from sma_gym.statics import reachable_range
+from sma_gym.tasks import COOLING_HOLD_S, TASKS
+
+# The only warnings we accept from the checkers: the action is a voltage in [0, V_max] by design
+# (DESIGN.md); RL users rescale it with gymnasium.wrappers.RescaleAction.
+ALLOWED_WARNINGS = ("recommend using a symmetric and normalized", "recommend you to use a symmetric and normalized")
+
+
+def run_checked(fn):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fn()
+    unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
+    assert unexpected == []
+
+
+@pytest.mark.parametrize("env_id", sma_gym.ENV_IDS)
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_gymnasium_check_env(env_id, task):
+    env = gym.make(env_id, task=task, render_mode="rgb_array")
+    run_checked(lambda: check_env(env.unwrapped, skip_render_check=False))
+
+
+@pytest.mark.parametrize("env_id", sma_gym.ENV_IDS)
+def test_sb3_check_env(env_id):
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = gym.make(env_id)
+    run_checked(lambda: sb3_checker.check_env(env.unwrapped, warn=True))
+
+
+def rollout(env, seed, n=400, actions=None):
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(123)
+    out = [np.r_[obs, info["state"]]]
+    for k in range(n):
+        a = rng.uniform(0, 5, size=1).astype(np.float32) if actions is None else actions[k]
+        obs, r, term, trunc, info = env.step(a)
+        out.append(np.r_[obs, info["state"], r, info["martensite_rate"]])
+        if term or trunc:
+            break
+    return out
+
+
+@pytest.mark.parametrize("randomize", [None, {"h0": (15.0, 30.0), "k_s": (0.08, 0.12), "T_amb": (20, 30)}])
+def test_same_seed_same_trajectory_bit_for_bit(randomize):
+    a = rollout(gym.make("sma_gym:SMAArm-v0", randomize=randomize), seed=7)
+    b = rollout(gym.make("sma_gym:SMAArm-v0", randomize=randomize), seed=7)
+    assert len(a) == len(b)
+    for u, v in zip(a, b):
+        assert u.tobytes() == v.tobytes()
+    c = rollout(gym.make("sma_gym:SMAArm-v0", randomize=randomize), seed=8)
+    assert any(u.tobytes() != v.tobytes() for u, v in zip(a, c))
+
+
+def test_reset_without_seed_continues_the_stream():
+    env = SMAArmEnv()
+    env.reset(seed=3)
+    first = env.reference.levels.copy()
+    env.reset()
+    second = env.reference.levels.copy()
+    env2 = SMAArmEnv()
+    env2.reset(seed=3)
+    env2.reset()
+    assert not np.array_equal(first, second)
+    np.testing.assert_array_equal(second, env2.reference.levels)
+
+
+def test_randomize_draws_within_ranges_and_uses_them():
+    ranges = {"h0": (15.0, 30.0), "m_load": (0.02, 0.04)}
+    env = SMAArmEnv(randomize=ranges)
+    seen = set()
+    for seed in range(5):
+        env.reset(seed=seed)
+        p = env.episode_params
+        assert 15.0 <= p.h0 <= 30.0 and 0.02 <= p.m_load <= 0.04
+        seen.add(p.h0)
+    assert len(seen) == 5
+    assert env.params == SMAArmParams()  # the nominal parameters stay put
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"h0": (1.0,)},
+        {"no_such_field": (0.0, 1.0)},
+        {"h0": (30.0, 15.0)},
+        {"h0": (np.nan, 1.0)},
+    ],
+)
+def test_bad_randomize_is_rejected(bad):
+    with pytest.raises(ValueError, match="randomize"):
+        SMAArmEnv(randomize=bad)
+
+
+@pytest.mark.parametrize("action", [np.array([np.nan]), np.array([np.inf]), np.array([-np.inf])])
+def test_non_finite_action_raises(action):
+    env = SMAArmEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite voltage"):
+        env.step(action)
+
+
+@pytest.mark.parametrize("action", [np.array(1.0), np.array([1.0, 2.0]), np.ones((1, 1)), 1.0])
+def test_wrong_shape_action_raises(action):
+    env = SMAArmEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(1,\)"):
+        env.step(action)
+
+
+@pytest.mark.parametrize(("action", "applied"), [(-3.0, 0.0), (7.5, 5.0), (2.5, 2.5)])
+def test_out_of_box_action_is_clipped(action, applied):
+    env = SMAArmEnv()
+    env.reset(seed=0)
+    *_, info = env.step(np.array([action]))
+    assert info["voltage"] == applied
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"dt": 0.0105}, "whole multiple"),
+        ({"dt": -1}, "dt"),
+        ({"sim_dt": 0.002, "dt": 0.01}, "sim_dt"),
+        ({"task": "dance"}, "unknown task"),
+        ({"measurement_noise_std": -1e-3}, "measurement_noise_std"),
+        ({"episode_seconds": float("inf")}, "episode_seconds"),
+        ({"params": {"h0": float("nan")}}, "h0"),
+        ({"params": {"bogus": 1.0}}, "bogus"),
+        ({"reward": {"power": -1.0}}, "power"),
+        ({"render_mode": "human"}, "render_mode"),
+    ],
+)
+def test_bad_constructor_arguments(kwargs, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        SMAArmEnv(**kwargs)
+
+
+def test_info_and_observation_contents():
+    env = SMAArmEnv(measurement_noise_std=0.0)
+    obs, info = env.reset(seed=0)
+    np.testing.assert_array_equal(info["state"], SMAArmParams().cold_state())
+    assert info["state"].dtype == np.float64
+    assert obs.dtype == np.float32 and obs[0] == np.float32(info["state"][0]) and obs[1] == np.float32(info["reference"])
+    obs, _, _, _, info = env.step(np.array([3.0], dtype=np.float32))
+    assert set(info) == {"state", "martensite_rate", "reference", "voltage", "time", "over_temperature"}
+    assert info["time"] == pytest.approx(0.01) and info["voltage"] == 3.0
+    assert obs[0] == np.float32(info["state"][0])
+
+
+def test_measurement_noise_has_the_requested_spread():
+    env = SMAArmEnv(measurement_noise_std=1e-3, task="hold")
+    env.reset(seed=0)
+    errors = []
+    for _ in range(2000):
+        obs, *_, info = env.step(np.zeros(1))
+        errors.append(obs[0] - info["state"][0])
+    assert np.std(errors) == pytest.approx(1e-3, rel=0.1)
+    assert abs(np.mean(errors)) < 1e-4
+
+
+def test_reset_options_state_and_reference():
+    env = SMAArmEnv()
+    x0 = [0.1, 0.0, 90.0, 130e6, 0.3]
+    _, info = env.reset(seed=0, options={"state": x0, "reference": 0.2})
+    np.testing.assert_array_equal(info["state"], x0)
+    for _ in range(10):
+        *_, info = env.step(np.array([1.0]))
+        assert info["reference"] == 0.2
+    with pytest.raises(ValueError, match="state"):
+        env.reset(options={"state": [0.0, 0.0, 25.0]})
+    with pytest.raises(ValueError, match="state"):
+        env.reset(options={"state": [0.0, 0.0, 25.0, 1e8, 1.5]})
+    with pytest.raises(ValueError, match="reference"):
+        env.reset(options={"reference": float("nan")})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"temperature": 30.0})
+
+
+def test_hold_task_defaults_to_the_cold_angle():
+    env = SMAArmEnv(task="hold")
+    _, info = env.reset(seed=0)
+    assert info["reference"] == SMAArmParams().theta_cold
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_references_stay_reachable(task):
+    env = SMAArmEnv(task=task)
+    low, high = reachable_range(SMAArmParams(), 0.05)
+    for seed in range(20):
+        env.reset(seed=seed)
+        values = env._ref_values
+        if task != "hold":
+            assert values.min() >= low - 1e-12 and values.max() <= high + 1e-12
+
+
+def test_steps_task_has_both_directions_and_long_cooling_holds():
+    env = SMAArmEnv(task="steps")
+    for seed in range(20):
+        env.reset(seed=seed)
+        ref = env.reference
+        levels, times = ref.levels, np.r_[ref.times, env.episode_seconds]
+        assert levels[0] > SMAArmParams().theta_cold
+        downs = np.flatnonzero(np.diff(levels) < 0) + 1
+        assert downs.size >= 1 and np.any(np.diff(levels) > 0)
+        for i in downs:
+            assert times[i + 1] - times[i] >= min(COOLING_HOLD_S, env.episode_seconds - times[i]) - 1e-9
+
+
+def test_episode_lengths_and_truncation():
+    env = SMAArmEnv(task="setpoint", episode_seconds=0.5)
+    env.reset(seed=0)
+    for k in range(50):
+        *_, terminated, truncated, _ = env.step(np.zeros(1))
+        assert not terminated
+        assert truncated == (k == 49)
+
+
+def test_over_temperature_terminates_with_penalty():
+    env = SMAArmEnv(task="hold")
+    env.reset(seed=0)
+    for _ in range(2000):
+        _, reward, terminated, _, info = env.step(np.array([5.0]))
+        if terminated:
+            break
+    assert terminated and info["over_temperature"] and info["state"][2] > 120.0
+    assert reward < -90.0
+    env = SMAArmEnv(task="hold", terminate_on_over_temperature=False)
+    env.reset(seed=0)
+    for _ in range(300):
+        _, _, terminated, _, info = env.step(np.array([5.0]))
+        assert not terminated
+    assert info["over_temperature"]
+
+
+def test_reward_prefers_tracking():
+    env = SMAArmEnv(measurement_noise_std=0.0)
+    env.reset(seed=0, options={"reference": -0.35})
+    _, on_target, *_ = env.step(np.zeros(1))
+    env.reset(seed=0, options={"reference": 0.3})
+    _, off_target, *_ = env.step(np.zeros(1))
+    assert on_target == pytest.approx(1.0, abs=1e-3)
+    assert off_target == pytest.approx(0.0, abs=1e-9)
+
+
+def test_render_rgb_array_shows_temperature():
+    env = SMAArmEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    cold = env.render()
+    assert cold.shape == (400, 400, 3) and cold.dtype == np.uint8
+    for _ in range(100):
+        env.step(np.array([5.0]))
+    hot = env.render()
+    assert not np.array_equal(cold, hot)
+    # the hot wire is redder than the cold one
+    assert hot[..., 0].astype(int).sum() > cold[..., 0].astype(int).sum()
+    assert SMAArmEnv().render() is None
+
+
+def test_plot_episode_writes_a_png(tmp_path):
+    env = SMAArmEnv(task="setpoint", episode_seconds=1.0)
+    _, info = env.reset(seed=0)
+    infos = [info]
+    for _ in range(100):
+        *_, info = env.step(np.array([2.0]))
+        infos.append(info)
+    path = tmp_path / "ep.png"
+    fig = sma_gym.plot_episode(infos, path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(fig.axes) == 5
+    with pytest.raises(ValueError, match="at least one"):
+        sma_gym.plot_episode([])
+
+
+def test_import_is_light_and_make_needs_no_prior_import():
+    code = (
+        "import sys, gymnasium as gym\n"
+        "env = gym.make('sma_gym:SMAArm-v0'); env.reset(seed=0)\n"
+        "import sma_gym\n"
+        "heavy = [m for m in ('torch', 'control', 'stable_baselines3') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    code = "import sys, sma_gym; assert not {'torch','control','numba','scipy'} & set(sys.modules)"
+    subprocess.run([sys.executable, "-c", code], check=True)
