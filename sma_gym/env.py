@@ -17,10 +17,11 @@ from sma_gym.rewards import RewardWeights, as_reward_weights, step_reward
 from sma_gym.statics import reachable_range
 from sma_gym.tasks import TASK_SECONDS, TASKS, Reference, make_reference
 
-__all__ = ["SMAArmEnv"]
+__all__ = ["EnvSettings", "Episode", "SMAArmEnv", "new_episode"]
 
 NOISE_CHUNK = 256  # measurement noise is drawn in blocks of this many steps
 REFERENCE_MARGIN_RAD = 0.05
+RENDER_MODES = ("rgb_array",)
 
 
 def _check_period(name: str, value: Any) -> float:
@@ -50,6 +51,150 @@ def check_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[floa
             raise ValueError(f"randomize[{name!r}] must be finite with low <= high, got {(low, high)}")
         ranges[name] = (low, high)
     return ranges
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSettings:
+    """The validated constructor arguments of `SMAArm-v0` (shared by the scalar and vector envs).
+
+    ``sim_dt`` (s) is ``dt / n_substeps`` exactly; ``max_steps`` = round(episode_seconds / dt).
+    """
+
+    params: SMAArmParams
+    dt: float
+    sim_dt: float
+    n_substeps: int
+    task: str
+    episode_seconds: float
+    max_steps: int
+    measurement_noise_std: float
+    randomize: dict[str, tuple[float, float]]
+    reward_weights: RewardWeights
+    terminate_on_over_temperature: bool
+    render_mode: str | None
+
+    @classmethod
+    def create(
+        cls,
+        params: SMAArmParams | Mapping[str, Any] | None = None,
+        dt: float = 0.01,
+        sim_dt: float = 0.001,
+        task: str = "steps",
+        episode_seconds: float | None = None,
+        measurement_noise_std: float = 1e-3,
+        randomize: Mapping[str, Any] | None = None,
+        reward: RewardWeights | Mapping[str, Any] | None = None,
+        terminate_on_over_temperature: bool = True,
+        render_mode: str | None = None,
+    ) -> EnvSettings:
+        """Validate the keywords of `SMAArmEnv` (see its docstring); raises ValueError/TypeError."""
+        params = as_params(params)
+        dt = _check_period("dt", dt)
+        sim_dt = _check_period("sim_dt", sim_dt)
+        n_sub = round(dt / sim_dt)
+        if n_sub < 1 or abs(n_sub * sim_dt - dt) > 1e-9 * dt:
+            raise ValueError(f"dt={dt} must be a whole multiple of sim_dt={sim_dt}")
+        if sim_dt > 1e-3 + 1e-12:
+            raise ValueError(f"sim_dt must be at most 1e-3 s (MODEL.md §2), got {sim_dt}")
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
+        seconds = (
+            TASK_SECONDS[task]
+            if episode_seconds is None
+            else _check_period("episode_seconds", episode_seconds)
+        )
+        noise = measurement_noise_std
+        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < math.inf:
+            raise ValueError(f"measurement_noise_std must be a finite number >= 0 (rad), got {noise!r}")
+        randomize = check_randomize(randomize)
+        weights = as_reward_weights(reward)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        return cls(
+            params=params,
+            dt=dt,
+            sim_dt=dt / n_sub,
+            n_substeps=n_sub,
+            task=task,
+            episode_seconds=seconds,
+            max_steps=max(1, round(seconds / dt)),
+            measurement_noise_std=float(noise),
+            randomize=randomize,
+            reward_weights=weights,
+            terminate_on_over_temperature=bool(terminate_on_over_temperature),
+            render_mode=render_mode,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Episode:
+    """What a reset draws: the episode's parameters, start state and reference, and noise stream.
+
+    ``state`` [θ, ω, T, σ, ξ] and ``memories`` [ξ_M, ξ_A] are fresh arrays owned by the caller;
+    ``ref_values[k]`` is θ_ref (rad) at step k = 0 … max_steps.
+    """
+
+    params: SMAArmParams
+    core: np.ndarray
+    reachable: np.ndarray
+    state: np.ndarray
+    memories: np.ndarray
+    reference: Reference
+    ref_values: np.ndarray
+    noise_rng: np.random.Generator
+
+
+def check_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
+    """``options`` (or {}) after checking that it names only 'state' and 'reference'."""
+    options = {} if options is None else options
+    unknown = sorted(set(options) - {"state", "reference"})
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; expected 'state' and/or 'reference'")
+    return options
+
+
+def new_episode(
+    settings: EnvSettings,
+    np_random: np.random.Generator,
+    base_core: np.ndarray,
+    base_reachable: np.ndarray,
+    options: dict[str, Any] | None,
+) -> Episode:
+    """Draw one episode from ``np_random``: three child seeds, for the parameter draw, the
+    reference and the measurement noise. Without ``settings.randomize`` the episode runs on
+    ``settings.params`` with their precomputed ``base_core`` and ``base_reachable``.
+    """
+    options = check_reset_options(options)
+    param_seed, task_seed, noise_seed = np_random.integers(0, 2**63, size=3)
+    p, core, reachable = settings.params, base_core, base_reachable
+    if settings.randomize:
+        rng = np.random.default_rng(param_seed)
+        draws = {name: rng.uniform(lo, hi) for name, (lo, hi) in settings.randomize.items()}
+        p = settings.params.replace(**draws)
+        core = p.core_vector()
+        reachable = reachable_range(p, REFERENCE_MARGIN_RAD)
+
+    if "state" in options:
+        x = np.array(options["state"], dtype=np.float64)
+        if x.shape != (5,) or not np.isfinite(x).all() or not 0.0 <= x[4] <= 1.0:
+            raise ValueError(
+                f"options['state'] must be 5 finite numbers [θ, ω, T, σ, ξ] with ξ in [0, 1], "
+                f"got {options['state']!r}"
+            )
+    else:
+        x = p.cold_state()
+    mem = physics.initial_memories(x, core)
+
+    if "reference" in options:
+        ref = options["reference"]
+        if isinstance(ref, bool) or not isinstance(ref, (int, float, np.floating)) or not math.isfinite(ref):
+            raise ValueError(f"options['reference'] must be a finite angle in rad, got {ref!r}")
+        reference = Reference.constant(float(ref))
+    else:
+        rng = np.random.default_rng(task_seed)
+        reference = make_reference(settings.task, rng, reachable, p.theta_cold, settings.episode_seconds)
+    ref_values = reference(np.arange(settings.max_steps + 1) * settings.dt)
+    return Episode(p, core, reachable, x, mem, reference, ref_values, np.random.default_rng(noise_seed))
 
 
 class SMAArmEnv(gym.Env):
@@ -122,7 +267,7 @@ class SMAArmEnv(gym.Env):
     * v0: initial version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
 
     def __init__(
         self,
@@ -137,43 +282,33 @@ class SMAArmEnv(gym.Env):
         terminate_on_over_temperature: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        self.params = as_params(params)
-        self.dt = _check_period("dt", dt)
-        sim_dt = _check_period("sim_dt", sim_dt)
-        n_sub = round(self.dt / sim_dt)
-        if n_sub < 1 or abs(n_sub * sim_dt - self.dt) > 1e-9 * self.dt:
-            raise ValueError(f"dt={dt} must be a whole multiple of sim_dt={sim_dt}")
-        if sim_dt > 1e-3 + 1e-12:
-            raise ValueError(f"sim_dt must be at most 1e-3 s (MODEL.md §2), got {sim_dt}")
-        self.sim_dt, self.n_substeps = self.dt / n_sub, n_sub
-        if task not in TASKS:
-            raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
-        self.task = task
-        seconds = (
-            TASK_SECONDS[task]
-            if episode_seconds is None
-            else _check_period("episode_seconds", episode_seconds)
+        s = EnvSettings.create(
+            params=params,
+            dt=dt,
+            sim_dt=sim_dt,
+            task=task,
+            episode_seconds=episode_seconds,
+            measurement_noise_std=measurement_noise_std,
+            randomize=randomize,
+            reward=reward,
+            terminate_on_over_temperature=terminate_on_over_temperature,
+            render_mode=render_mode,
         )
-        self.episode_seconds = seconds
-        self.max_steps = max(1, round(seconds / self.dt))
-        noise = measurement_noise_std
-        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < math.inf:
-            raise ValueError(f"measurement_noise_std must be a finite number >= 0 (rad), got {noise!r}")
-        self.measurement_noise_std = float(noise)
-        self.randomize = check_randomize(randomize)
-        self.reward_weights = as_reward_weights(reward)
-        self.terminate_on_over_temperature = bool(terminate_on_over_temperature)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.render_mode = render_mode
+        self.settings = s
+        self.params, self.dt, self.sim_dt, self.n_substeps = s.params, s.dt, s.sim_dt, s.n_substeps
+        self.task, self.episode_seconds, self.max_steps = s.task, s.episode_seconds, s.max_steps
+        self.measurement_noise_std, self.randomize = s.measurement_noise_std, s.randomize
+        self.reward_weights = s.reward_weights
+        self.terminate_on_over_temperature = s.terminate_on_over_temperature
+        self.render_mode = s.render_mode
 
         v_max = self.params.V_max
         self.action_space = spaces.Box(0.0, v_max, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.pi, np.pi, shape=(2,), dtype=np.float32)
 
         self.episode_params = self.params
-        self._core = self.params.core_vector()
-        self._reachable = reachable_range(self.params, REFERENCE_MARGIN_RAD)
+        self._base_core = self._core = self.params.core_vector()
+        self._base_reachable = self._reachable = reachable_range(self.params, REFERENCE_MARGIN_RAD)
         self._x = self.params.cold_state()
         self._mem = physics.initial_memories(self._x, self._core)
         self._noise_rng: np.random.Generator | None = None
@@ -202,48 +337,11 @@ class SMAArmEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        options = {} if options is None else options
-        unknown = sorted(set(options) - {"state", "reference"})
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; expected 'state' and/or 'reference'")
-        param_seed, task_seed, noise_seed = self.np_random.integers(0, 2**63, size=3)
-        if self.randomize:
-            rng = np.random.default_rng(param_seed)
-            draws = {name: rng.uniform(lo, hi) for name, (lo, hi) in self.randomize.items()}
-            self.episode_params = self.params.replace(**draws)
-            self._core = self.episode_params.core_vector()
-            self._reachable = reachable_range(self.episode_params, REFERENCE_MARGIN_RAD)
-        p = self.episode_params
-
-        if "state" in options:
-            x = np.array(options["state"], dtype=np.float64)
-            if x.shape != (5,) or not np.isfinite(x).all() or not 0.0 <= x[4] <= 1.0:
-                raise ValueError(
-                    f"options['state'] must be 5 finite numbers [θ, ω, T, σ, ξ] with ξ in [0, 1], "
-                    f"got {options['state']!r}"
-                )
-        else:
-            x = p.cold_state()
-        self._x = x
-        self._mem = physics.initial_memories(x, self._core)
-
-        if "reference" in options:
-            ref = options["reference"]
-            if (
-                isinstance(ref, bool)
-                or not isinstance(ref, (int, float, np.floating))
-                or not math.isfinite(ref)
-            ):
-                raise ValueError(f"options['reference'] must be a finite angle in rad, got {ref!r}")
-            self._reference = Reference.constant(float(ref))
-        else:
-            rng = np.random.default_rng(task_seed)
-            self._reference = make_reference(
-                self.task, rng, self._reachable, p.theta_cold, self.episode_seconds
-            )
-        self._ref_values = self._reference(np.arange(self.max_steps + 1) * self.dt)
-
-        self._noise_rng = np.random.default_rng(noise_seed)
+        episode = new_episode(self.settings, self.np_random, self._base_core, self._base_reachable, options)
+        self.episode_params, self._core, self._reachable = episode.params, episode.core, episode.reachable
+        self._x, self._mem = episode.state, episode.memories
+        self._reference, self._ref_values = episode.reference, episode.ref_values
+        self._noise_rng = episode.noise_rng
         self._k = 0
         self._voltage = 0.0
         self._xi_rate = 0.0
