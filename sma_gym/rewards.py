@@ -9,7 +9,7 @@ from typing import Any
 
 from sma_gym._coerce import coerce_dataclass
 
-__all__ = ["RewardWeights", "as_reward_weights", "step_reward"]
+__all__ = ["RewardWeights", "as_reward_weights", "reward_value", "step_reward"]
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,20 @@ def step_reward(
 
     The tracking term is positive, so ending an episode early never pays.
     """
-    track = 1.0 - min(abs(error) / w.tracking_scale, 1.0)
-    heat = min(max((temperature - t_max + w.warning_band) / w.warning_band, 0.0), 1.0)
+    return reward_value(
+        error, voltage, temperature, terminated, w.tracking, w.tracking_scale, w.power,
+        w.over_temperature, w.warning_band, w.termination, v_max, t_max,
+    )  # fmt: skip
+
+
+def reward_value(
+    error, voltage, temperature, terminated, tracking, scale, power, over_temperature, band, termination,
+    v_max, t_max,
+):  # fmt: skip
+    """:func:`step_reward` on plain floats: pure Python that `sma_gym.physics` also compiles with
+    numba for the vector env, so both envs run one implementation of the reward."""
+    track = 1.0 - min(abs(error) / scale, 1.0)
+    heat = min(max((temperature - t_max + band) / band, 0.0), 1.0)
     u = voltage / v_max
-    r = w.tracking * track - w.power * u * u - w.over_temperature * heat
-    return r - w.termination if terminated else r
+    r = tracking * track - power * u * u - over_temperature * heat
+    return r - termination if terminated else r
