@@ -71,7 +71,7 @@ def test_branches_are_monotone(major_loop):
 
 
 def test_minor_loop_neither_jumps_nor_leaves_envelope(major_loop):
-    minor = quasi_static_loop(P, T_reverse=86.0, T_bottom=62.0, T_top=110.0)
+    minor = quasi_static_loop(P, T_reverse=86.0, T_bottom=56.0, T_top=110.0)
     assert np.max(np.abs(np.diff(minor.theta))) < 2e-3  # no jump at the reversals (rad per 10 ms)
     heat = major_loop.heating
     order_h = np.argsort(major_loop.temperature[heat])

@@ -1,0 +1,63 @@
+"""The controller protocol and what the controllers share: reading the estimate and the reference."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Controller", "read_estimate", "read_reference", "unwrapped_params"]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the benchmark drives: ``reset(seed=None)`` then ``act(observation, info)`` each step.
+
+    ``act`` returns the wire voltage as a float32 array of shape (1,) (V), inside [0, V_max].
+    """
+
+    def reset(self, seed: int | None = None) -> None: ...
+
+    def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray: ...
+
+
+def read_estimate(info: Mapping[str, Any], key: str) -> np.ndarray:
+    """The state estimate ``[θ (rad), ω (rad/s), T (°C), σ (Pa)]`` from ``info[key]``.
+
+    ``key`` is ``"estimate"`` behind `observers.EstimatedStateWrapper` (SI ``[θ̂, ω̂, T̂, σ̂, d̂]``)
+    or ``"state"`` for a full-state-feedback run on the true plant state ``[θ, ω, T, σ, ξ]``.
+    """
+    if key not in info:
+        raise ValueError(
+            f"info has no {key!r} entry (keys: {sorted(info)}); wrap the env in "
+            "observers.EstimatedStateWrapper for 'estimate', or pass state_key='state' for full state"
+        )
+    x = np.asarray(info[key], dtype=np.float64)
+    if x.ndim != 1 or x.size < 4 or not np.isfinite(x[:4]).all():
+        raise ValueError(f"info[{key!r}] must hold 4+ finite numbers [θ, ω, T, σ, ...], got {info[key]!r}")
+    return x
+
+
+def read_reference(observation: np.ndarray, info: Mapping[str, Any]) -> float:
+    """θ_ref (rad): ``info["reference"]``, else the observation's last entry."""
+    ref = info["reference"] if "reference" in info else np.asarray(observation).ravel()[-1]
+    ref = float(ref)
+    if not math.isfinite(ref):
+        raise ValueError(f"reference angle must be finite (rad), got {ref!r}")
+    return ref
+
+
+def unwrapped_params(env):
+    """The `SMAArmParams` that an env (possibly wrapped) simulates with."""
+    base = getattr(env, "unwrapped", env)
+    params = getattr(base, "params", None)
+    if params is None:
+        raise ValueError(f"{env!r} has no .params: expected an SMAArm env or a wrapper of one")
+    return params
+
+
+def voltage_action(voltage: float) -> np.ndarray:
+    """A voltage (V) as the env's action, shape (1,) float32."""
+    return np.array([voltage], dtype=np.float32)

@@ -1,0 +1,153 @@
+"""Design models of the classic controllers: operating points and linearisations of the plant.
+
+Everything comes from the plant's own code: operating points from the quasi-static loop of
+:mod:`sma_gym.hysteresis` (driven through the physics core), holding voltages from
+:mod:`sma_gym.statics`, and the linearisation from finite differences of
+:func:`sma_gym.physics.rates` with the transformation branch held active. The phase fraction ξ
+is algebraic on a held branch (it follows T and σ), so the design state is
+``x = [θ (rad), ω (rad/s), T (°C), σ (Pa)]`` and the input is the electrical power variable
+``u = V²`` (V²), in which the plant is affine.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sma_gym import physics
+from sma_gym.hysteresis import quasi_static_loop
+from sma_gym.params import SMAArmParams
+from sma_gym.statics import holding_voltage
+
+__all__ = [
+    "BRANCHES",
+    "OperatingPoint",
+    "branch_curve",
+    "linearise",
+    "operating_point",
+]
+
+BRANCHES = ("heating", "cooling")
+LOOP_RATE = 0.2  # °C/s: the quasi-static ramp of the design loop (0.1 gives the same curves to 0.1 °C)
+_BRANCH_CODE = {"heating": physics.HEATING, "cooling": physics.COOLING}
+
+
+def check_branch(branch: str) -> str:
+    if branch not in BRANCHES:
+        raise ValueError(f"branch must be one of {BRANCHES}, got {branch!r}")
+    return branch
+
+
+@dataclass(frozen=True)
+class BranchCurve:
+    """One branch of the major quasi-static loop, sorted by increasing angle.
+
+    theta (rad), temperature (°C), sigma (Pa), xi (–), each (n,), strictly increasing theta.
+    """
+
+    theta: np.ndarray
+    temperature: np.ndarray
+    sigma: np.ndarray
+    xi: np.ndarray
+
+    def at(self, theta: float) -> tuple[float, float, float]:
+        """(T °C, σ Pa, ξ) on this branch at angle θ (rad), clamped to the branch's ends."""
+        t = min(max(theta, self.theta[0]), self.theta[-1])
+        return (
+            float(np.interp(t, self.theta, self.temperature)),
+            float(np.interp(t, self.theta, self.sigma)),
+            float(np.interp(t, self.theta, self.xi)),
+        )
+
+
+@functools.lru_cache(maxsize=16)
+def branch_curve(params: SMAArmParams, branch: str) -> BranchCurve:
+    """The heating or cooling branch of the plant's major loop (cached per parameter set)."""
+    check_branch(branch)
+    loop = quasi_static_loop(params, T_top=params.A_f + 40.0, T_bottom=params.T_amb + 1.0, rate=LOOP_RATE)
+    mask = loop.heating if branch == "heating" else ~loop.heating
+    theta, temp, sigma, xi = loop.theta[mask], loop.temperature[mask], loop.sigma[mask], loop.xi[mask]
+    if branch == "cooling":
+        theta, temp, sigma, xi = theta[::-1], temp[::-1], sigma[::-1], xi[::-1]
+    # keep the samples where the angle strictly rises: the transformation band of the branch
+    keep = np.concatenate([[True], np.diff(theta) > 1e-9])
+    keep &= theta >= np.maximum.accumulate(theta)
+    theta, temp, sigma, xi = theta[keep], temp[keep], sigma[keep], xi[keep]
+    if theta.size < 10:
+        raise ValueError(f"the {branch} branch of the quasi-static loop has no stroke for {params}")
+    return BranchCurve(theta, temp, sigma, xi)
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A rest point of the plant on a transformation branch.
+
+    theta (rad), temperature (°C), sigma (Pa), xi (–), power u = V² (V²) that holds it, the
+    branch name and the Liang–Rogers memory of that branch (ξ_M heating, ξ_A cooling).
+    """
+
+    theta: float
+    temperature: float
+    sigma: float
+    xi: float
+    power: float
+    branch: str
+    memory: float
+
+    @property
+    def state(self) -> np.ndarray:
+        """The design state [θ, ω, T, σ] at this point (ω = 0)."""
+        return np.array([self.theta, 0.0, self.temperature, self.sigma])
+
+    @property
+    def voltage(self) -> float:
+        """The holding voltage √u (V)."""
+        return math.sqrt(self.power)
+
+
+def operating_point(params: SMAArmParams, theta: float, branch: str) -> OperatingPoint:
+    """The rest point at angle θ (rad) on the major loop's ``branch`` ("heating" / "cooling")."""
+    if not math.isfinite(theta):
+        raise ValueError(f"operating-point angle must be finite (rad), got {theta!r}")
+    curve = branch_curve(params, check_branch(branch))
+    temperature, sigma, xi = curve.at(theta)
+    theta_c = min(max(theta, curve.theta[0]), curve.theta[-1])
+    xi_m, xi_a = physics.rebase_memories(temperature, sigma, xi, params.core_vector())
+    memory = xi_m if branch == "heating" else xi_a
+    power = holding_voltage(temperature, params) ** 2
+    return OperatingPoint(theta_c, temperature, sigma, xi, power, branch, float(memory))
+
+
+def _rates(x: np.ndarray, u: float, op: OperatingPoint, core: np.ndarray) -> np.ndarray:
+    v = math.sqrt(max(u, 0.0))
+    r = physics.rates(x[0], x[1], x[2], x[3], v, _BRANCH_CODE[op.branch], op.memory, core)
+    return np.array(r[:4])
+
+
+def linearise(params: SMAArmParams, op: OperatingPoint, rel_step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A (4×4), B (4×1)) of ẋ = f(x, u) at ``op`` with the branch active.
+
+    The transformation branch is active only while it moves in its own direction, and a rest
+    point sits exactly on that switch, so the derivatives are taken about a point that moves
+    slowly along the branch: the power is offset by 0.5 % in the branch's direction (heating:
+    more, cooling: less), which keeps the direction test's sign under the small central
+    differences (steps ``rel_step`` of each variable's scale).
+    """
+    core = params.core_vector()
+    sign = 1.0 if op.branch == "heating" else -1.0
+    u0 = op.power * (1.0 + sign * 5e-3) if op.power > 0 else 0.0
+    x0 = op.state
+    scale = np.array([1.0, 1.0, 10.0, 1e7]) * rel_step
+    A = np.zeros((4, 4))
+    for j in range(4):
+        dx = np.zeros(4)
+        dx[j] = scale[j]
+        A[:, j] = (_rates(x0 + dx, u0, op, core) - _rates(x0 - dx, u0, op, core)) / (2.0 * scale[j])
+    du = max(op.power, 1e-3) * rel_step
+    B = ((_rates(x0, u0 + du, op, core) - _rates(x0, u0 - du, op, core)) / (2.0 * du)).reshape(4, 1)
+    if not (np.isfinite(A).all() and np.isfinite(B).all()):
+        raise ValueError(f"linearisation at {op} is not finite")
+    return A, B
