@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
@@ -22,3 +23,21 @@ def coerce_dataclass(cls: type[T], value: Any, label: str) -> T:
             raise ValueError(f"unknown {label} field(s) {unknown}; expected some of {sorted(names)}")
         return cls(**value)
     raise TypeError(f"{label} must be a {cls.__name__}, a dict of field overrides or None, got {value!r}")
+
+
+def check_fields(
+    obj: Any, label: str, positive: tuple[str, ...] = (), nonnegative: tuple[str, ...] = ()
+) -> None:
+    """In a frozen dataclass's ``__post_init__``: every field a finite real, stored as float,
+    the ``positive`` ones > 0 and the ``nonnegative`` ones >= 0."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError(f"{label}.{f.name} must be a real number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{label}.{f.name} must be finite, got {value!r}")
+        object.__setattr__(obj, f.name, float(value))
+    for names, bound, op in ((positive, "> 0", float.__gt__), (nonnegative, ">= 0", float.__ge__)):
+        for name in names:
+            if not op(getattr(obj, name), 0.0):
+                raise ValueError(f"{label}.{name} must be {bound}, got {getattr(obj, name)!r}")

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from sma_gym._coerce import coerce_dataclass
+from sma_gym._coerce import check_fields, coerce_dataclass
 
 __all__ = ["SMAArmParams", "as_params"]
 
@@ -88,21 +88,12 @@ class SMAArmParams:
     sigma_max: float = 172e6
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError(f"SMAArmParams.{f.name} must be a real number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"SMAArmParams.{f.name} must be finite, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
-        positive = ("d", "l0", "rho", "c_p", "r_e", "C_A", "C_M", "E", "r", "J", "V_max")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"SMAArmParams.{name} must be > 0, got {getattr(self, name)!r}")
-        nonneg = ("h0", "h2", "b", "m_load", "r_load", "g", "k_s", "c_s")
-        for name in nonneg:
-            if getattr(self, name) < 0:
-                raise ValueError(f"SMAArmParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        check_fields(
+            self,
+            "SMAArmParams",
+            positive=("d", "l0", "rho", "c_p", "r_e", "C_A", "C_M", "E", "r", "J", "V_max"),
+            nonnegative=("h0", "h2", "b", "m_load", "r_load", "g", "k_s", "c_s"),
+        )
         if not self.A_f > self.A_s0:
             raise ValueError(f"need A_f > A_s0, got A_s0={self.A_s0}, A_f={self.A_f}")
         if not self.M_s > self.M_f:

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from sma_gym._coerce import coerce_dataclass
+from sma_gym._coerce import check_fields, coerce_dataclass
 
 __all__ = ["RewardWeights", "as_reward_weights", "reward_value", "step_reward"]
 
@@ -30,12 +30,8 @@ class RewardWeights:
     termination: float = 100.0
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                raise ValueError(f"reward weight {f.name} must be a finite number >= 0, got {value!r}")
-        if self.tracking_scale <= 0 or self.warning_band <= 0:
-            raise ValueError("reward tracking_scale and warning_band must be > 0")
+        names = tuple(f.name for f in dataclasses.fields(self))
+        check_fields(self, "RewardWeights", positive=("tracking_scale", "warning_band"), nonnegative=names)
 
 
 def as_reward_weights(value: RewardWeights | Mapping[str, Any] | None) -> RewardWeights:
