@@ -14,10 +14,17 @@ from sma_gym.tasks import TASKS, Reference
 __all__ = ["TASKS", "Reference", "RewardWeights", "SMAArmEnv", "SMAArmParams", "plot_episode"]
 __version__ = "0.1.0"
 
-ENV_IDS = ("SMAArm-v0",)
+ENV_IDS = ("SMAArm-v0", "SMAArmEstimated-v0")
 
 if "SMAArm-v0" not in registry:
-    register(id="SMAArm-v0", entry_point="sma_gym.env:SMAArmEnv")
+    register(
+        id="SMAArm-v0",
+        entry_point="sma_gym.env:SMAArmEnv",
+        vector_entry_point="sma_gym.vector_env:SMAArmVectorEnv",
+    )
+
+if "SMAArmEstimated-v0" not in registry:
+    register(id="SMAArmEstimated-v0", entry_point="observers.wrapper:make_estimated_env")
 
 # The env pulls in numba and scipy (≈ 0.4 s): load it on first use, not on import.
 _LAZY = {"SMAArmEnv": "sma_gym.env", "plot_episode": "sma_gym.plotting"}

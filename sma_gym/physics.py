@@ -15,6 +15,8 @@ import math
 import numba
 import numpy as np
 
+from sma_gym.rewards import reward_value
+
 # Layout of SMAArmParams.core_vector().
 INV_HEAT_CAP, INV_R, SURFACE, H0, H2, T_AMB = 0, 1, 2, 3, 4, 5
 A_A, A_M, AS0, MF, C_A, C_M = 6, 7, 8, 9, 10, 11
@@ -147,3 +149,56 @@ def advance(x, mem, V, n_sub, h, p):
 def initial_memories(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The memories [ξ_M, ξ_A] of a state that starts at rest on both curves."""
     return np.array(rebase_memories(float(x[2]), float(x[3]), float(x[4]), p))
+
+
+# Batched kernels of the vector env -------------------------------------------------------------
+# Reward weights, in the order of `sma_gym.rewards.reward_value`.
+W_TRACKING, W_SCALE, W_POWER, W_OVER_T, W_BAND, W_TERMINATION = 0, 1, 2, 3, 4, 5
+N_WEIGHTS = 6
+
+_reward_value = _jit(reward_value)
+
+
+@_jit
+def step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags):
+    """Step arm ``i`` of a batch by one control period, in place (the body of `step_batch`).
+
+    Runs the scalar :func:`advance` on row i, then the env's bookkeeping: step counter ``k``,
+    ``out[i] = [mean ξ̇ (1/s), reward]``, ``flags[i] = [finite, terminated, truncated]``. Rows
+    with ``active[i]`` False are left alone. ``limits[i] = [V_max (V), T_max (°C), max_steps]``.
+    """
+    if not active[i]:
+        return
+    xi = x[i]
+    out[i, 0] = advance(xi, mem[i], V[i], n_sub, h, core[i])
+    k[i] += 1
+    t_max = limits[i, 1]
+    max_steps = int(limits[i, 2])
+    finite = math.isfinite(xi[0]) and math.isfinite(xi[1]) and math.isfinite(xi[2]) and math.isfinite(xi[3])
+    terminated = finite and xi[2] > t_max and terminate
+    error = xi[0] - ref_values[i, min(k[i], max_steps)]
+    out[i, 1] = _reward_value(
+        error, V[i], xi[2], terminated, w[W_TRACKING], w[W_SCALE], w[W_POWER], w[W_OVER_T],
+        w[W_BAND], w[W_TERMINATION], limits[i, 0], t_max,
+    )  # fmt: skip
+    flags[i, 0] = finite
+    flags[i, 1] = terminated
+    flags[i, 2] = k[i] >= max_steps
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
+def step_batch(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags):
+    """:func:`step_env` for every arm of the batch, spread over the cores (``numba.prange``).
+
+    Shapes: x (N, 5), mem (N, 2), V (N,) volts, active (N,) bool, core (N, N_CORE), limits (N, 3),
+    ref_values (N, max_steps + 1) rad, k (N,) int64, w (N_WEIGHTS,), out (N, 2), flags (N, 3) bool.
+    """
+    for i in numba.prange(x.shape[0]):
+        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags)
+
+
+@_jit
+def step_batch_serial(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags):
+    """:func:`step_batch` on one core: cheaper for small batches (no thread start-up)."""
+    for i in range(x.shape[0]):
+        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags)

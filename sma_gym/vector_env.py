@@ -1,0 +1,313 @@
+"""The native vector version of `SMAArm-v0`: N arms stepped in one numba call.
+
+``gym.make_vec("sma_gym:SMAArm-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+builds a :class:`SMAArmVectorEnv`. Arm i behaves exactly like a scalar `SMAArmEnv` with the
+same keywords reset with seed ``seed + i``: the episode set-up is the scalar env's own
+(:func:`sma_gym.env.new_episode`), the step runs the same compiled physics
+(:func:`sma_gym.physics.step_batch` calls :func:`sma_gym.physics.advance` per arm) and the same
+reward, so observations, rewards and infos are bit-identical to a ``SyncVectorEnv`` of scalar
+envs, across autoresets and with randomised parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from sma_gym import physics
+from sma_gym.env import NOISE_CHUNK, REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode
+from sma_gym.statics import reachable_range
+
+__all__ = ["PARALLEL_MIN_ENVS", "SMAArmVectorEnv"]
+
+PARALLEL_MIN_ENVS = 64  # below this many arms one core is faster than starting the thread pool
+
+INFO_KEYS = ("state", "martensite_rate", "reference", "voltage", "time", "over_temperature")
+
+
+class SMAArmVectorEnv(VectorEnv):
+    """N independent SMA arms (see `SMAArmEnv` for the model, spaces, reward and keywords).
+
+    Args:
+        num_envs: number of arms N ≥ 1.
+        autoreset_mode: Gymnasium's ``AutoresetMode`` (or its string): ``NEXT_STEP`` (default,
+            like ``SyncVectorEnv``: the step after an episode ends resets that arm and returns
+            reward 0), ``SAME_STEP`` (the ending step returns the new episode's first
+            observation, with ``info["final_obs"]`` / ``info["final_info"]``) or ``DISABLED``
+            (reset ended arms yourself with ``options={"reset_mask": mask}``).
+        **kwargs: the keywords of `SMAArmEnv` (params, dt, sim_dt, task, episode_seconds,
+            measurement_noise_std, randomize, reward, terminate_on_over_temperature,
+            render_mode), the same for every arm; with ``randomize`` each arm draws its own
+            parameters at each of its resets.
+
+    ``reset(seed=s)`` seeds arm i with s + i (a list gives one seed per arm); ``options`` are
+    those of `SMAArmEnv.reset`, applied to every arm, plus ``"reset_mask"`` (bool (N,)).
+    ``info`` holds the scalar env's keys as arrays over the arms — ``"state"`` (N, 5) float64,
+    ``"martensite_rate"``, ``"reference"``, ``"voltage"``, ``"time"`` (N,) float64,
+    ``"over_temperature"`` (N,) bool — each with its ``"_key"`` mask, as ``SyncVectorEnv``
+    gives them.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+
+    def __init__(
+        self,
+        num_envs: int,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_episode_steps is not None:
+            raise ValueError(
+                f"max_episode_steps is not supported by SMAArm-v0 (got {max_episode_steps!r}); "
+                "use episode_seconds"
+            )
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
+            ) from None
+        self.settings = s = EnvSettings.create(**kwargs)
+        self.num_envs = n = int(num_envs)
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.render_mode = s.render_mode
+        self.params, self.dt, self.sim_dt, self.n_substeps = s.params, s.dt, s.sim_dt, s.n_substeps
+        self.max_steps = s.max_steps
+
+        self.single_action_space = spaces.Box(0.0, s.params.V_max, shape=(1,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-np.pi, np.pi, shape=(2,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.observation_space = batch_space(self.single_observation_space, n)
+
+        self._base_core = s.params.core_vector()
+        self._base_reachable = reachable_range(s.params, REFERENCE_MARGIN_RAD)
+        w = s.reward_weights
+        self._weights = np.array(
+            [w.tracking, w.tracking_scale, w.power, w.over_temperature, w.warning_band, w.termination]
+        )
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._seeds: list[int | None] = [None] * n
+        self.episode_params = [s.params] * n
+        self._x = np.tile(s.params.cold_state(), (n, 1))
+        self._mem = np.tile(physics.initial_memories(self._x[0], self._base_core), (n, 1))
+        self._core = np.tile(self._base_core, (n, 1))
+        self._limits = np.tile([s.params.V_max, s.params.T_max, float(s.max_steps)], (n, 1))
+        self._ref_values = np.zeros((n, s.max_steps + 1))
+        self._noise_rngs: list[np.random.Generator | None] = [None] * n
+        self._noise = np.zeros((n, NOISE_CHUNK))
+        self._k = np.zeros(n, dtype=np.int64)
+        self._voltage = np.zeros(n)
+        self._out = np.zeros((n, 2))  # [mean ξ̇, reward]
+        self._flags = np.zeros((n, 3), dtype=np.bool_)  # [finite, terminated, truncated]
+        self._ended = np.zeros(n, dtype=np.bool_)  # the episode of arm i is over
+        self._started = np.zeros(n, dtype=np.bool_)  # arm i has had a first reset
+        self._kernel = physics.step_batch if n >= PARALLEL_MIN_ENVS else physics.step_batch_serial
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """The random generators of the arms (created unseeded on first use)."""
+        return tuple(self._rng(i) for i in range(self.num_envs))
+
+    @property
+    def np_random_seed(self) -> tuple[int | None, ...]:
+        """The seed each arm's generator was made from (None before its first reset)."""
+        return tuple(self._seeds)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true states [θ, ω, T, σ, ξ] of the arms, (N, 5) (a copy)."""
+        return self._x.copy()
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i], self._seeds[i] = seeding.np_random()
+        return self._rngs[i]
+
+    def _seed_list(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(self.num_envs)]
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"a list of seeds must have num_envs={self.num_envs} entries, got {len(seeds)}")
+        return seeds
+
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every arm, or those of ``options["reset_mask"]``; arm i seeded with seed + i."""
+        seeds = self._seed_list(seed)
+        options = {} if options is None else dict(options)
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            rows = np.arange(self.num_envs)
+        else:
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool numpy array of shape ({self.num_envs},), "
+                    f"got {mask!r}"
+                )
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must contain at least one True value")
+            rows = np.flatnonzero(mask)
+        for i in rows:
+            if seeds[i] is not None:
+                self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
+            self._reset_arm(int(i), options)
+        obs = self._observations()
+        info = self._infos()
+        if mask is not None:
+            info = {key: value for key, value in info.items() if not key.startswith("_")}
+            info = _masked(info, mask)
+        return obs, info
+
+    def _reset_arm(self, i: int, options: dict[str, Any]) -> None:
+        ep = new_episode(self.settings, self._rng(i), self._base_core, self._base_reachable, options)
+        self.episode_params[i] = ep.params
+        self._core[i] = ep.core
+        self._limits[i, :2] = ep.params.V_max, ep.params.T_max
+        self._x[i], self._mem[i] = ep.state, ep.memories
+        self._ref_values[i] = ep.ref_values
+        self._noise_rngs[i] = ep.noise_rng
+        self._noise[i] = ep.noise_rng.standard_normal(NOISE_CHUNK)
+        self._k[i] = 0
+        self._voltage[i] = 0.0
+        self._out[i] = 0.0
+        self._ended[i] = False
+        self._started[i] = True
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every arm by one control period (``actions``: (N, 1) volts, clipped to [0, V_max])."""
+        if not self._started.all():
+            raise RuntimeError(
+                f"arms {np.flatnonzero(~self._started).tolist()} were never reset: call reset() before step()"
+            )
+        voltage = self._applied_voltages(actions)
+        mode = self.autoreset_mode
+        restart = self._ended.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(self.num_envs, bool)
+        if mode == AutoresetMode.DISABLED and self._ended.any():
+            raise RuntimeError(
+                f"arms {np.flatnonzero(self._ended).tolist()} ended their episode and autoreset_mode is "
+                "DISABLED: reset them with options={'reset_mask': mask} first"
+            )
+        active = ~restart
+        np.copyto(self._voltage, voltage, where=active)
+        self._flags[:] = (True, False, False)
+        self._kernel(
+            self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
+            self._limits, self._ref_values, self._k, self._weights,
+            self.settings.terminate_on_over_temperature, self._out, self._flags,
+        )  # fmt: skip
+        bad = np.flatnonzero(~self._flags[:, 0])
+        if bad.size:
+            i = int(bad[0])
+            raise RuntimeError(
+                f"the plant state of arm {i} became non-finite: {self._x[i]!r} after V={self._voltage[i]}"
+            )
+        reward = self._out[:, 1].copy()
+        terminated = self._flags[:, 1].copy()
+        truncated = self._flags[:, 2].copy()
+        ended = terminated | truncated
+        self._refresh_noise(active)
+
+        final = None
+        if mode == AutoresetMode.SAME_STEP and ended.any():
+            final = ended, self._observations(), self._infos()
+        for i in np.flatnonzero(restart | (ended if mode == AutoresetMode.SAME_STEP else False)):
+            self._reset_arm(int(i), {})
+        self._ended = ended if mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, bool)
+        reward[restart] = 0.0
+        obs = self._observations()
+        info = self._infos()
+        if final is not None:
+            mask, final_obs, final_info = final
+            info["final_obs"] = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(mask):
+                info["final_obs"][i] = final_obs[i]
+            info["_final_obs"] = mask.copy()
+            info["final_info"] = _masked(
+                {key: value for key, value in final_info.items() if not key.startswith("_")}, mask
+            )
+            info["_final_info"] = mask.copy()
+        return obs, reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------------------------
+    def _applied_voltages(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 1):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 1) (voltage in V per arm), got shape {a.shape}"
+            )
+        v = a[:, 0]
+        if not np.isfinite(v).all():
+            i = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise ValueError(
+                f"action of arm {i} must be a finite voltage in [0, {self.episode_params[i].V_max}] V, "
+                f"got {v[i]}"
+            )
+        return np.minimum(np.maximum(v, 0.0), self._limits[:, 0])
+
+    def _refresh_noise(self, stepped: np.ndarray) -> None:
+        """Draw the next noise block of every stepped arm whose step count is a multiple of it."""
+        for i in np.flatnonzero(stepped & (self._k % NOISE_CHUNK == 0)):
+            self._noise[i] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
+
+    def _current_reference(self) -> np.ndarray:
+        k = np.minimum(self._k, self.max_steps)
+        return self._ref_values[np.arange(self.num_envs), k]
+
+    def _observations(self) -> np.ndarray:
+        rows = np.arange(self.num_envs)
+        obs = np.empty((self.num_envs, 2), dtype=np.float32)
+        obs[:, 0] = (
+            self._x[:, 0] + self.settings.measurement_noise_std * self._noise[rows, self._k % NOISE_CHUNK]
+        )
+        obs[:, 1] = self._current_reference()
+        return np.clip(obs, -np.pi, np.pi)
+
+    def _infos(self) -> dict[str, Any]:
+        info = {
+            "state": self._x.copy(),
+            "martensite_rate": self._out[:, 0].copy(),
+            "reference": self._current_reference(),
+            "voltage": self._voltage.copy(),
+            "time": self._k * self.dt,
+            "over_temperature": self._x[:, 2] > self._limits[:, 1],
+        }
+        for key in INFO_KEYS:
+            info[f"_{key}"] = np.ones(self.num_envs, dtype=np.bool_)
+        return info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One RGB frame per arm (``render_mode="rgb_array"``), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        from sma_gym.render import render_arm
+
+        ref = self._current_reference()
+        return tuple(
+            render_arm(self._x[i, 0], float(ref[i]), self._x[i, 2], self.episode_params[i])
+            for i in range(self.num_envs)
+        )
+
+
+def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    """``info`` with the rows outside ``mask`` zeroed and a ``_key`` mask per key (SyncVectorEnv)."""
+    out: dict[str, np.ndarray] = {}
+    for key, value in info.items():
+        array = np.zeros_like(value)
+        array[mask] = value[mask]
+        out[key], out[f"_{key}"] = array, mask.copy()
+    return out

@@ -1,0 +1,180 @@
+"""The native vector env equals N scalar envs (a SyncVectorEnv of them), step by step."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import sma_gym  # noqa: F401  (registers the ids)
+from sma_gym import vector_env
+from sma_gym.vector_env import SMAArmVectorEnv
+
+RANDOMIZE = {"h0": (15.0, 30.0), "m_load": (0.02, 0.04), "A_s0": (66.0, 70.0)}
+
+
+def assert_same(a, b, path="") -> None:
+    """Bit-identical nested results (dicts, tuples, arrays), dtypes included."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for key in a:
+            assert_same(a[key], b[key], f"{path}/{key}")
+    elif isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        assert b.dtype == object and a.shape == b.shape, path
+        for x, y in zip(a, b, strict=True):
+            assert (x is None and y is None) or np.array_equal(x, y), path
+    else:
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype, (path, a.dtype, b.dtype)
+        np.testing.assert_array_equal(a, b, err_msg=path, strict=True)
+
+
+def make_pair(n: int, mode: AutoresetMode, **kwargs):
+    native = gym.make_vec(
+        "sma_gym:SMAArm-v0",
+        num_envs=n,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=mode,
+        **kwargs,
+    )
+    sync = gym.make_vec(
+        "sma_gym:SMAArm-v0",
+        num_envs=n,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": mode},
+        **kwargs,
+    )
+    return native, sync
+
+
+def run_pair(native, sync, steps: int, seed: int = 7) -> int:
+    """Step both with the same random actions (some out of range); returns the episode ends."""
+    rng = np.random.default_rng(seed)
+    assert_same(native.reset(seed=seed), sync.reset(seed=seed), "reset")
+    ends = 0
+    for t in range(steps):
+        actions = rng.uniform(-1.0, 6.0, size=(native.num_envs, 1)).astype(np.float32)
+        out_native, out_sync = native.step(actions), sync.step(actions)
+        assert_same(out_native, out_sync, f"step {t}")
+        ends += int(np.sum(out_native[2] | out_native[3]))
+    return ends
+
+
+@pytest.mark.parametrize("n", [3, 70])  # 70 ≥ PARALLEL_MIN_ENVS runs the parallel kernel
+def test_equals_sync_vector_env_across_autoresets(n):
+    native, sync = make_pair(
+        n, AutoresetMode.NEXT_STEP, episode_seconds=0.7, randomize=RANDOMIZE, task="setpoint"
+    )
+    assert (n >= vector_env.PARALLEL_MIN_ENVS) == (native.unwrapped._kernel is vector_env.physics.step_batch)
+    assert run_pair(native, sync, 300) >= 4 * n
+
+
+def test_equals_sync_with_terminations_and_noise_blocks():
+    # T_max = 60 °C ends episodes early (terminated, with the termination penalty); 600 steps
+    # cross two measurement-noise blocks of 256 steps.
+    native, sync = make_pair(4, AutoresetMode.NEXT_STEP, params={"T_max": 60.0}, task="steps")
+    rng = np.random.default_rng(3)
+    assert_same(native.reset(seed=11), sync.reset(seed=11))
+    terminated = 0
+    for _ in range(600):
+        actions = rng.uniform(0.0, 5.0, size=(4, 1)).astype(np.float32)
+        a, b = native.step(actions), sync.step(actions)
+        assert_same(a, b)
+        terminated += int(a[2].sum())
+    assert terminated > 0
+
+
+def test_same_step_autoreset_equals_sync():
+    native, sync = make_pair(
+        3, AutoresetMode.SAME_STEP, episode_seconds=0.5, randomize=RANDOMIZE, task="sine"
+    )
+    assert run_pair(native, sync, 160) >= 9
+
+
+def test_disabled_autoreset_with_reset_mask_equals_sync():
+    native, sync = make_pair(3, AutoresetMode.DISABLED, episode_seconds=0.2, randomize=RANDOMIZE)
+    rng = np.random.default_rng(0)
+    assert_same(native.reset(seed=1), sync.reset(seed=1))
+    for _ in range(60):
+        actions = rng.uniform(0.0, 5.0, size=(3, 1)).astype(np.float32)
+        out = native.step(actions)
+        assert_same(out, sync.step(actions))
+        ended = out[2] | out[3]
+        if ended.any():
+            assert_same(
+                native.reset(options={"reset_mask": ended.copy()}),
+                sync.reset(options={"reset_mask": ended.copy()}),
+            )
+
+
+def test_reset_options_and_seed_list_match_scalar_env():
+    state = [0.1, 0.0, 70.0, 1.2e8, 0.5]
+    native, sync = make_pair(2, AutoresetMode.NEXT_STEP)
+    for kwargs in ({"options": {"state": state, "reference": 0.3}}, {"options": {"reference": 0.2}}):
+        assert_same(native.reset(seed=[5, 9], **kwargs), sync.reset(seed=[5, 9], **kwargs))
+        actions = np.full((2, 1), 3.0, dtype=np.float32)
+        for _ in range(20):
+            assert_same(native.step(actions), sync.step(actions))
+
+
+def test_vector_conventions():
+    env = gym.make_vec("sma_gym:SMAArm-v0", num_envs=5, vectorization_mode="vector_entry_point")
+    assert isinstance(env.unwrapped, SMAArmVectorEnv)
+    assert env.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    assert env.single_observation_space == gym.spaces.Box(-np.pi, np.pi, (2,), np.float32)
+    assert env.single_action_space == gym.spaces.Box(0.0, 5.0, (1,), np.float32)
+    assert env.observation_space.shape == (5, 2) and env.action_space.shape == (5, 1)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert info["state"].shape == (5, 5) and info["over_temperature"].dtype == np.bool_
+    assert all(info[f"_{key}"].all() for key in vector_env.INFO_KEYS)
+    assert env.np_random_seed == tuple(range(5))
+    obs2, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs2)
+
+
+def test_same_seed_same_results_and_seeds_differ_between_arms():
+    a = SMAArmVectorEnv(4, randomize=RANDOMIZE)
+    b = SMAArmVectorEnv(4, randomize=RANDOMIZE)
+    obs_a, info_a = a.reset(seed=42)
+    obs_b, info_b = b.reset(seed=42)
+    assert_same((obs_a, info_a), (obs_b, info_b))
+    assert len({float(p.h0) for p in a.episode_params}) == 4  # each arm drew its own parameters
+    actions = np.full((4, 1), 4.0, dtype=np.float32)
+    for _ in range(30):
+        assert_same(a.step(actions), b.step(actions))
+
+
+def test_errors():
+    with pytest.raises(ValueError, match="num_envs"):
+        SMAArmVectorEnv(0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        SMAArmVectorEnv(2, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="unknown task"):
+        SMAArmVectorEnv(2, task="dance")
+    env = SMAArmVectorEnv(2)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros((2, 1)))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2, 1\)"):
+        env.step(np.zeros(2))
+    with pytest.raises(ValueError, match="arm 1 must be a finite voltage"):
+        env.step(np.array([[1.0], [np.nan]]))
+    with pytest.raises(ValueError, match="num_envs=2 entries"):
+        env.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.array([1, 0])})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"colour": "red"})
+    disabled = SMAArmVectorEnv(1, autoreset_mode=AutoresetMode.DISABLED, episode_seconds=0.02)
+    disabled.reset(seed=0)
+    disabled.step(np.zeros((1, 1)))
+    *_, truncated, _ = disabled.step(np.zeros((1, 1)))
+    assert truncated[0]
+    with pytest.raises(RuntimeError, match="DISABLED"):
+        disabled.step(np.zeros((1, 1)))
