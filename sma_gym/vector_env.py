@@ -11,6 +11,7 @@ envs, across autoresets and with randomised parameters.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -25,6 +26,10 @@ from sma_gym.env import NOISE_CHUNK, REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSett
 from sma_gym.statics import reachable_range
 
 __all__ = ["PARALLEL_MIN_ENVS", "SMAArmVectorEnv"]
+
+# Numba's OpenMP pool: sleep rather than spin between kernels, else two processes sharing the
+# cores slow each other down several-fold. Set before the pool starts; a user's setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 PARALLEL_MIN_ENVS = 64  # below this many arms one core is faster than starting the thread pool
 
@@ -221,6 +226,7 @@ class SMAArmVectorEnv(VectorEnv):
         truncated = self._flags[:, 2].copy()
         ended = terminated | truncated
         self._refresh_noise(active)
+        self._after_advance(active)
 
         final = None
         if mode == AutoresetMode.SAME_STEP and ended.any():
@@ -244,6 +250,10 @@ class SMAArmVectorEnv(VectorEnv):
         return obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------------------------
+    def _after_advance(self, stepped: np.ndarray) -> None:
+        """Hook for subclasses: the arms of ``stepped`` have just moved one period (before any
+        autoreset of this step); ``_observations()`` / ``_infos()`` describe the new state."""
+
     def _applied_voltages(self, actions) -> np.ndarray:
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 1):
