@@ -30,6 +30,7 @@ import numba
 import numpy as np
 
 from sma_gym.physics import (
+    AREA_R,
     DAMPING,
     E_MOD,
     GRAVITY_MOMENT,
@@ -44,7 +45,6 @@ from sma_gym.physics import (
     T_AMB,
     THETA_S0,
     THETA_TH,
-    AREA_R,
     heat_rate,
 )
 

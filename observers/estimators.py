@@ -26,9 +26,9 @@ from observers import core
 from sma_gym.params import SMAArmParams, as_params
 
 __all__ = [
-    "ESTIMATORS",
     "EKF",
     "EKFUI",
+    "ESTIMATORS",
     "AugmentedEKF",
     "Estimator",
     "KalmanTuning",
@@ -71,11 +71,11 @@ class KalmanTuning:
     - ``max_rejections``: that many gated steps in a row restart the filter from the measurement.
     """
 
-    Q: Sequence[float] = (1e-10, 1e-4, 1e-10, 1e10)
+    Q: Sequence[float] = (1e-10, 1e-3, 1e-10, 1e10)
     R: float = 1e-6
     P0: Sequence[float] = (1e-4, 1e-4, 1.0, 1e14)
     n_substeps: int | None = None
-    gate: float = 30.0
+    gate: float = 100.0
     max_rejections: int = 5
 
     N_STATES: ClassVar[int] = 4
@@ -104,7 +104,7 @@ class SlidingModeTuning(KalmanTuning):
     ≈ 100 /(s·rad) or d̂ chatters (MODEL.md §3)."""
 
     rho: float = 1.5
-    epsilon: float = 0.04
+    epsilon: float = 0.05
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -116,7 +116,7 @@ class SlidingModeTuning(KalmanTuning):
 class AugmentedTuning(KalmanTuning):
     """:class:`KalmanTuning` of the 5-state augmented EKF ``[θ, ω, T, σ, ξ̇]``."""
 
-    Q: Sequence[float] = (1e-10, 1e-4, 1e-10, 1e9, 0.05)
+    Q: Sequence[float] = (1e-10, 1e-4, 1e-10, 1e8, 1e-4)
     P0: Sequence[float] = (1e-4, 1e-4, 1.0, 1e14, 1e-2)
 
     N_STATES: ClassVar[int] = 5
@@ -142,7 +142,9 @@ class Estimator:
         names = {f.name for f in dataclasses.fields(self.TUNING)}
         unknown = sorted(set(tuning) - names)
         if unknown:
-            raise ValueError(f"unknown {type(self).__name__} tuning keyword(s) {unknown}; expected {sorted(names)}")
+            raise ValueError(
+                f"unknown {type(self).__name__} tuning keyword(s) {unknown}; expected {sorted(names)}"
+            )
         self.tuning = self.TUNING(**tuning)
         t = self.tuning
         self.n_states = t.N_STATES
@@ -208,7 +210,15 @@ class Estimator:
         """One control interval: ``voltage`` (V) applied over it, ``measured_angle`` (rad) at its
         end. Returns ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]``; see ``last_event`` for a gated or re-initialised
         innovation. A non-finite voltage or angle raises ``ValueError``."""
-        event = core.filter_step(self._x, self._P, self._mem, measured_angle, voltage, self._cfg, self._p)
+        self.advance(voltage, measured_angle)
+        return self._est.copy()
+
+    def advance(self, voltage: float, measured_angle: float) -> int:
+        """:meth:`step` without the copy: updates :attr:`estimate` and returns the event code
+        (``core.EVENT_NONE``, ``EVENT_GATED`` or ``EVENT_REINIT``)."""
+        event = core.filter_step(
+            self._x, self._P, self._mem, float(measured_angle), float(voltage), self._cfg, self._p
+        )
         if event == core.EVENT_BAD_INPUT:
             raise ValueError(
                 f"measured_angle and voltage must be finite, got measured_angle={measured_angle!r}, "
@@ -216,7 +226,7 @@ class Estimator:
             )
         self.last_event = event
         core.write_estimate(self._x, self._P, self._mem, self._est, self._std)
-        return self._est.copy()
+        return event
 
     def run(self, voltages: np.ndarray, measurements: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`step` over whole sequences in one compiled loop, from the present state.
@@ -227,7 +237,9 @@ class Estimator:
         Vs = np.ascontiguousarray(voltages, dtype=np.float64)
         ys = np.ascontiguousarray(measurements, dtype=np.float64)
         if Vs.shape != ys.shape or Vs.ndim != 1:
-            raise ValueError(f"voltages and measurements must be 1-D of one length, got {Vs.shape}, {ys.shape}")
+            raise ValueError(
+                f"voltages and measurements must be 1-D of one length, got {Vs.shape}, {ys.shape}"
+            )
         est, std = np.zeros((len(ys), 5)), np.zeros((len(ys), 4))
         events = np.zeros(len(ys), dtype=np.int64)
         done = core.run_filter(self._x, self._P, self._mem, ys, Vs, self._cfg, self._p, est, std, events)
@@ -280,8 +292,8 @@ class EKFUI(Estimator):
 
     Estimates ``[θ, ω, T, σ]`` from the angle alone with ξ̇ as the unknown input d through
     φ = [0, 0, 0, Ω Ts]ᵀ, d̂ = −ρ sat(e₁, ε) from the last innovation, held over the interval.
-    Defaults (dt = 0.01 s): Q = diag(1e-10, 1e-4, 1e-10, 1e10), R = 1e-6, P0 = diag(1e-4, 1e-4,
-    1, 1e14), ρ = 1.5 s⁻¹, ε = 0.04 rad, 10 Euler sub-steps, gate 30 σ.
+    Defaults (dt = 0.01 s): Q = diag(1e-10, 1e-3, 1e-10, 1e10), R = 1e-6, P0 = diag(1e-4, 1e-4,
+    1, 1e14), ρ = 1.5 s⁻¹, ε = 0.05 rad, 10 Euler sub-steps, gate 100 σ.
     """
 
     TUNING = SlidingModeTuning

@@ -1,0 +1,215 @@
+"""The paper's simulation study (its Figs. 3–5), importable so tests and scripts share it.
+
+Open-loop voltage: 0 V for 2 s, 5 V for 1 s, then 1.0 + 0.15 sin(2πt/15) V until 50 s, then 0 V
+until 80 s, on `SMAArm-v0` (RK4 truth, measurement noise 1e-3 rad, dt = 0.01 s). The observers
+start off the truth: θ +0.02 rad, T +3 °C, σ +5 MPa. Errors are RMSE over t > 5 s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from observers.estimators import Estimator, make_estimator
+from sma_gym.params import SMAArmParams, as_params
+
+__all__ = [
+    "INITIAL_OFFSET",
+    "MISMATCH_FIELDS",
+    "STUDY_ROWS",
+    "StudyConfig",
+    "StudyResult",
+    "Trajectory",
+    "d_correlation",
+    "estimation_metrics",
+    "mismatch_params",
+    "run_estimator",
+    "run_study",
+    "simulate_plant",
+    "study_voltage",
+]
+
+INITIAL_OFFSET = np.array([0.02, 0.0, 3.0, 5e6])  # observer start minus truth: rad, rad/s, °C, Pa
+MISMATCH_FIELDS = ("h0", "k_s", "m_load")
+
+
+def study_voltage(t: np.ndarray) -> np.ndarray:
+    """The open-loop profile (V) at times ``t`` (s)."""
+    t = np.asarray(t, dtype=np.float64)
+    v = 1.0 + 0.15 * np.sin(2.0 * np.pi * t / 15.0)
+    v = np.where(t < 3.0, 5.0, v)
+    v = np.where(t < 2.0, 0.0, v)
+    return np.where(t >= 50.0, 0.0, v)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """The study's settings: ``dt`` (s), ``seconds``, ``noise_std`` (rad), ``seed``, ``skip``
+    (s excluded from the RMSE), ``d_window`` (s, the moving average of d̂ for the correlation)."""
+
+    dt: float = 0.01
+    seconds: float = 80.0
+    noise_std: float = 1e-3
+    seed: int = 0
+    skip: float = 5.0
+    d_window: float = 0.05
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One simulated run: times (N,), voltage V[k] applied over (t[k-1], t[k]], measured angle,
+    true state [θ, ω, T, σ, ξ] (N, 5) and true mean ξ̇ (N,), k = 1..N (after each step)."""
+
+    t: np.ndarray
+    voltage: np.ndarray
+    measured: np.ndarray
+    state: np.ndarray
+    xi_rate: np.ndarray
+    params: SMAArmParams = field(default_factory=SMAArmParams)
+
+
+def simulate_plant(
+    params: SMAArmParams | Mapping[str, Any] | None = None, config: StudyConfig = StudyConfig()
+) -> Trajectory:
+    """Drive `SMAArmEnv` with :func:`study_voltage` (over-temperature termination off)."""
+    from sma_gym.env import SMAArmEnv
+
+    params = as_params(params)
+    env = SMAArmEnv(
+        params=params,
+        dt=config.dt,
+        task="hold",
+        episode_seconds=config.seconds,
+        measurement_noise_std=config.noise_std,
+        terminate_on_over_temperature=False,
+    )
+    env.reset(seed=config.seed)
+    n = env.max_steps
+    t = np.arange(1, n + 1) * env.dt
+    volts = study_voltage(t - env.dt)  # the voltage held over (t - dt, t]
+    measured, xi_rate, state = np.zeros(n), np.zeros(n), np.zeros((n, 5))
+    action = np.zeros(1, dtype=np.float32)
+    for k in range(n):
+        action[0] = volts[k]
+        obs, _, _, _, info = env.step(action)
+        measured[k] = obs[0]
+        state[k] = info["state"]
+        xi_rate[k] = info["martensite_rate"]
+    volts = volts.astype(np.float32).astype(np.float64)  # what the env applied
+    return Trajectory(t, volts, measured, state, xi_rate, params)
+
+
+def run_estimator(
+    estimator: Estimator | str,
+    trajectory: Trajectory,
+    observer_params: SMAArmParams | Mapping[str, Any] | None = None,
+    offset: np.ndarray = INITIAL_OFFSET,
+    **tuning: Any,
+) -> dict[str, np.ndarray]:
+    """Run an estimator (an instance, or a name of ``ESTIMATORS`` built with ``observer_params``,
+    default the trajectory's params) over ``trajectory``, started at the cold equilibrium of the
+    truth plus ``offset``. Returns :meth:`Estimator.run`'s arrays."""
+    if isinstance(estimator, str):
+        params = trajectory.params if observer_params is None else as_params(observer_params)
+        dt = float(trajectory.t[0])
+        estimator = make_estimator(estimator, params, dt, **tuning)
+    estimator.reset(x0=trajectory.params.cold_state()[:4] + offset)
+    return estimator.run(trajectory.voltage, trajectory.measured)
+
+
+def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
+    if n <= 1:
+        return x.copy()
+    c = np.cumsum(np.concatenate([np.zeros(n), x]))
+    out = (c[n:] - c[:-n]) / n
+    out[: n - 1] = c[n : 2 * n - 1] / np.arange(1, n)  # partial windows at the start
+    return out
+
+
+def d_correlation(d_hat: np.ndarray, xi_rate: np.ndarray, window_steps: int) -> float:
+    """Pearson correlation of the moving average (``window_steps``) of d̂ with the true ξ̇."""
+    a = _moving_average(np.asarray(d_hat, dtype=np.float64), window_steps)
+    b = np.asarray(xi_rate, dtype=np.float64)
+    if np.std(a) == 0.0 or np.std(b) == 0.0:
+        return 0.0
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def estimation_metrics(
+    result: Mapping[str, np.ndarray], trajectory: Trajectory, config: StudyConfig = StudyConfig()
+) -> dict[str, float]:
+    """RMSE over t > ``skip`` of θ (deg), ω (rad/s), T (°C), σ (MPa); max |error| of the same;
+    d̂–ξ̇ correlation; number of gated/re-initialised steps."""
+    est, truth = result["estimate"], trajectory.state
+    mask = trajectory.t > config.skip
+    err = est[mask, :4] - truth[mask, :4]
+    scale = np.array([180.0 / np.pi, 1.0, 1.0, 1e-6])
+    rmse = np.sqrt(np.mean(err**2, axis=0)) * scale
+    peak = np.max(np.abs(err), axis=0) * scale
+    steps = max(1, round(config.d_window / config.dt))
+    corr = d_correlation(est[mask, 4], trajectory.xi_rate[mask], steps)
+    return {
+        "theta_deg": float(rmse[0]),
+        "omega": float(rmse[1]),
+        "T": float(rmse[2]),
+        "sigma_MPa": float(rmse[3]),
+        "theta_deg_max": float(peak[0]),
+        "T_max": float(peak[2]),
+        "sigma_MPa_max": float(peak[3]),
+        "d_corr": corr,
+        "events": int(np.count_nonzero(result["event"])),
+        "finite": bool(np.isfinite(est).all()),
+    }
+
+
+def mismatch_params(factor: float, base: SMAArmParams | None = None) -> SMAArmParams:
+    """``base`` with h0, k_s and m_load multiplied by ``factor`` (the plant of the mismatch runs)."""
+    base = SMAArmParams() if base is None else base
+    return base.replace(**{name: getattr(base, name) * factor for name in MISMATCH_FIELDS})
+
+
+# name in the tables -> (estimator, tuning overrides)
+STUDY_ROWS: dict[str, tuple[str, dict[str, Any]]] = {
+    "EKF-UI (paper)": ("ekf_ui", {}),
+    "EKF (d̂ ≡ 0, same Q)": ("ekf", {}),
+    "EKF (d̂ ≡ 0, Q_σ = 1e12)": ("ekf", {"Q": (1e-10, 1e-4, 1e-10, 1e12)}),
+    "AEKF (ξ̇ random-walk state)": ("aekf", {}),
+}
+MISMATCH_FACTORS = (0.8, 1.2)
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """The nominal run (trajectory, per-row estimator output and metrics) and the mismatch runs
+    (plant factor -> trajectory, per-row output and metrics)."""
+
+    config: StudyConfig
+    nominal: Trajectory
+    outputs: dict[str, dict[str, np.ndarray]]
+    metrics: dict[str, dict[str, float]]
+    mismatch: dict[float, Trajectory]
+    mismatch_outputs: dict[float, dict[str, dict[str, np.ndarray]]]
+    mismatch_metrics: dict[float, dict[str, dict[str, float]]]
+
+
+def run_study(config: StudyConfig = StudyConfig(), mismatch: bool = True) -> StudyResult:
+    """Every estimator of ``STUDY_ROWS`` on the nominal plant and, with ``mismatch``, on plants
+    whose h0, k_s and m_load are × ``MISMATCH_FACTORS`` while the observers keep the nominal
+    parameters."""
+    nominal_params = SMAArmParams()
+    nominal = simulate_plant(nominal_params, config)
+    outputs = {row: run_estimator(name, nominal, **kw) for row, (name, kw) in STUDY_ROWS.items()}
+    metrics = {row: estimation_metrics(out, nominal, config) for row, out in outputs.items()}
+    plants, mis_out, mis_metrics = {}, {}, {}
+    for factor in MISMATCH_FACTORS if mismatch else ():
+        tr = simulate_plant(mismatch_params(factor, nominal_params), config)
+        plants[factor] = tr
+        # started, as in the nominal run, at the truth's initial state plus INITIAL_OFFSET
+        mis_out[factor] = {
+            row: run_estimator(name, tr, nominal_params, **kw) for row, (name, kw) in STUDY_ROWS.items()
+        }
+        mis_metrics[factor] = {row: estimation_metrics(o, tr, config) for row, o in mis_out[factor].items()}
+    return StudyResult(config, nominal, outputs, metrics, plants, mis_out, mis_metrics)

@@ -1,0 +1,124 @@
+"""The estimated-state environment: `SMAArm-v0` seen through an observer.
+
+``EstimatedStateWrapper(env, observer="ekf_ui", observer_params=None, **tuning)`` replaces the
+observation ``[θ_measured, θ_ref]`` by ``[θ̂ (rad), ω̂ (rad/s), T̂ (°C), σ̂ (MPa), d̂ (1/s), θ_ref
+(rad)]``, float32, clipped to ``OBS_LOW``/``OBS_HIGH``. Registered as ``SMAArmEstimated-v0``
+(entry point :func:`make_estimated_env`, which takes every ``SMAArm-v0`` keyword plus the
+observer keywords).
+
+**Initial guess.** At every ``env.reset()`` the observer restarts at the cold equilibrium of its
+own parameters (θ_cold, 0, T_amb, σ_cold) with the tuning's P0, never at the true state; a reset
+option ``{"observer_state": [θ, ω, T, σ (Pa)]}`` starts it elsewhere. The first measurement (the
+reset observation) is not used; the first ``step`` predicts with the applied voltage and corrects
+with the new measurement.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from observers import core
+from observers.estimators import ESTIMATORS, make_estimator
+from sma_gym.params import SMAArmParams, as_params
+
+__all__ = ["OBSERVER_KEYWORDS", "OBS_HIGH", "OBS_LOW", "EstimatedStateWrapper", "make_estimated_env"]
+
+# bounds of [θ̂, ω̂, T̂, σ̂ (MPa), d̂, θ_ref]; the observation is clipped to them
+OBS_LOW = np.array([-np.pi, -100.0, -50.0, -1000.0, -100.0, -np.pi], dtype=np.float32)
+OBS_HIGH = np.array([np.pi, 100.0, 500.0, 1000.0, 100.0, np.pi], dtype=np.float32)
+_TO_OBS = np.array([1.0, 1.0, 1.0, 1e-6, 1.0])  # SI estimate -> observation units
+
+OBSERVER_KEYWORDS = (
+    "observer",
+    "observer_params",
+    "Q",
+    "R",
+    "P0",
+    "rho",
+    "epsilon",
+    "n_substeps",
+    "gate",
+    "max_rejections",
+)
+
+
+class EstimatedStateWrapper(gym.Wrapper):
+    """Observation = the observer's estimate; info adds ``"estimate"`` (float64 SI ``[θ̂, ω̂, T̂,
+    σ̂ (Pa), d̂]``), ``"estimate_std"`` (√diag P, SI, 4), ``"measured_angle"`` (rad, the inner
+    env's measured θ), ``"observer_gated"`` (this step's innovation was outside the gate and not
+    used) and ``"observer_reset"`` (the filter restarted from the measurement this step).
+
+    ``observer``: a name of ``observers.ESTIMATORS`` (``"ekf_ui"``, ``"ekf"``, ``"aekf"``);
+    ``observer_params``: the observer's model (an ``SMAArmParams`` or a dict of overrides of the
+    env's nominal ``params``; default the env's nominal params, even when the env randomises);
+    ``**tuning``: the estimator's tuning keywords (Q, R, P0, rho, epsilon, n_substeps, gate,
+    max_rejections).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        observer: str = "ekf_ui",
+        observer_params: SMAArmParams | Mapping[str, Any] | None = None,
+        **tuning: Any,
+    ) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        nominal = getattr(base, "params", None)
+        if not isinstance(nominal, SMAArmParams):
+            raise TypeError(f"EstimatedStateWrapper needs an SMAArmEnv inside, got {base!r}")
+        if observer not in ESTIMATORS:
+            raise ValueError(f"unknown observer {observer!r}; expected one of {sorted(ESTIMATORS)}")
+        if observer_params is None:
+            params = nominal
+        elif isinstance(observer_params, Mapping):
+            params = nominal.replace(**dict(observer_params)) if observer_params else nominal
+        else:
+            params = as_params(observer_params)
+        self.observer_name = observer
+        self.observer = make_estimator(observer, params, base.dt, **tuning)
+        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self._obs = np.zeros(6, dtype=np.float32)
+        self._scaled = np.zeros(5)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        options = dict(options) if options else {}
+        x0 = options.pop("observer_state", None)
+        obs, info = self.env.reset(seed=seed, options=options or None)
+        self.observer.reset(x0=x0)
+        return self._observe(obs, info, core.EVENT_NONE)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        event = self.observer.advance(info["voltage"], obs[0])
+        observation, info = self._observe(obs, info, event)
+        return observation, reward, terminated, truncated, info
+
+    def _observe(self, obs: np.ndarray, info: dict[str, Any], event: int):
+        est = self.observer
+        estimate = est.estimate
+        np.multiply(estimate, _TO_OBS, out=self._scaled)
+        out = self._obs
+        out[:5] = self._scaled
+        out[5] = obs[1]
+        np.clip(out, OBS_LOW, OBS_HIGH, out=out)
+        info["estimate"] = estimate
+        info["estimate_std"] = est.estimate_std
+        info["measured_angle"] = float(obs[0])
+        info["observer_gated"] = event == core.EVENT_GATED
+        info["observer_reset"] = event == core.EVENT_REINIT
+        return out.copy(), info
+
+
+def make_estimated_env(**kwargs: Any) -> EstimatedStateWrapper:
+    """Entry point of ``SMAArmEstimated-v0``: ``SMAArmEnv(**env_kwargs)`` wrapped in
+    :class:`EstimatedStateWrapper` with the observer keywords (``OBSERVER_KEYWORDS``)."""
+    from sma_gym.env import SMAArmEnv
+
+    obs_kw = {k: kwargs.pop(k) for k in OBSERVER_KEYWORDS if k in kwargs}
+    return EstimatedStateWrapper(SMAArmEnv(**kwargs), **obs_kw)

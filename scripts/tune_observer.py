@@ -1,0 +1,107 @@
+"""Grid search of the observers' tuning on the study of ``sma-gym reproduce`` (dt = 0.01 s).
+
+Usage: ``PYTHONPATH=. python scripts/tune_observer.py [--observer ekf_ui|ekf|aekf] [--top N]
+[--seeds 0 1 2]``. Every combination of the grid below runs on the nominal plant (noise 1e-3 rad,
+one trajectory per seed) and on the ±20 % h0/k_s/m_load plants; it prints the best ``--top``
+combinations by a score that weighs the nominal RMSEs against the issue's limits (θ 0.05°,
+T 1 °C, σ 2 MPa), penalises a d̂–ξ̇ correlation below 0.8 (EKF-UI, AEKF) and any combination
+that diverged, gated or re-initialised. The shipped defaults in ``observers/estimators.py`` are
+the winners of this script (see ``docs/observers.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+
+import numpy as np
+
+from observers.study import StudyConfig, estimation_metrics, mismatch_params, run_estimator, simulate_plant
+
+GRIDS = {
+    "ekf_ui": {
+        "rho": [1.0, 1.5, 2.0, 3.0],
+        "epsilon": [0.02, 0.04, 0.06],
+        "Q_omega": [1e-5, 1e-4, 1e-3],
+        "Q_sigma": [1e9, 1e10, 1e11],
+    },
+    "ekf": {"Q_omega": [1e-5, 1e-4, 1e-3], "Q_sigma": [1e10, 1e11, 1e12, 1e13]},
+    "aekf": {
+        "Q_omega": [1e-5, 1e-4, 1e-3],
+        "Q_sigma": [1e6, 1e8, 1e10],
+        "Q_d": [1e-4, 3e-4, 1e-3, 3e-3, 1e-2],
+    },
+}
+LIMITS = {"theta_deg": 0.05, "T": 1.0, "sigma_MPa": 2.0}
+
+
+def tuning_of(observer: str, combo: dict[str, float]) -> dict[str, object]:
+    """Estimator keywords of one grid point (Q_θ and Q_T stay at 1e-10: trust the thermal model)."""
+    q = [1e-10, combo["Q_omega"], 1e-10, combo["Q_sigma"]]
+    if observer == "aekf":
+        q.append(combo["Q_d"])
+    kw: dict[str, object] = {"Q": tuple(q)}
+    if observer == "ekf_ui":
+        kw["rho"], kw["epsilon"] = combo["rho"], combo["epsilon"]
+    return kw
+
+
+def score(nominal: list[dict], mismatch: list[dict], observer: str) -> float:
+    """Sum of RMSE/limit (nominal, mean over seeds) + 0.2 × the same under mismatch, plus
+    penalties: 5 per 0.1 of correlation below 0.8, 100 for a non-finite or flagged run."""
+    s = 0.0
+    for runs, weight in ((nominal, 1.0), (mismatch, 0.2)):
+        for key, limit in LIMITS.items():
+            s += weight * float(np.mean([m[key] for m in runs])) / limit
+    if observer != "ekf":
+        corr = float(np.mean([m["d_corr"] for m in nominal]))
+        s += 50.0 * max(0.0, 0.8 - corr)
+    if any(not m["finite"] or m["events"] for m in nominal + mismatch):
+        s += 100.0
+    return s if math.isfinite(s) else math.inf
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--observer", choices=sorted(GRIDS), default="ekf_ui")
+    parser.add_argument("--top", type=int, default=8)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    args = parser.parse_args(argv)
+
+    configs = [StudyConfig(seed=s) for s in args.seeds]
+    nominal_runs = [simulate_plant(None, c) for c in configs]
+    mismatch_runs = [simulate_plant(mismatch_params(f), configs[0]) for f in (0.8, 1.2)]
+    nominal_params = nominal_runs[0].params
+    grid = GRIDS[args.observer]
+    rows = []
+    for values in itertools.product(*grid.values()):
+        combo = dict(zip(grid, values, strict=True))
+        kw = tuning_of(args.observer, combo)
+        nom = [
+            estimation_metrics(run_estimator(args.observer, tr, **kw), tr, c)
+            for tr, c in zip(nominal_runs, configs, strict=True)
+        ]
+        mis = [
+            estimation_metrics(run_estimator(args.observer, tr, nominal_params, **kw), tr, configs[0])
+            for tr in mismatch_runs
+        ]
+        rows.append((score(nom, mis, args.observer), combo, nom, mis))
+    rows.sort(key=lambda r: r[0])
+    print(f"{args.observer}: {len(rows)} combinations, seeds {args.seeds}; best {args.top}:")
+    head = "score  " + " ".join(f"{k:>9}" for k in grid)
+    print(head + "   θ°      T °C   σ MPa   corr | mismatch θ°  T °C   σ MPa")
+    for s, combo, nom, mis in rows[: args.top]:
+        n = {k: np.mean([m[k] for m in nom]) for k in ("theta_deg", "T", "sigma_MPa", "d_corr")}
+        mm = {k: max(m[k] for m in mis) for k in ("theta_deg", "T", "sigma_MPa")}
+        cells = " ".join(f"{v:>9.3g}" for v in combo.values())
+        print(
+            f"{s:5.2f}  {cells}  {n['theta_deg']:.4f}  {n['T']:.3f}  {n['sigma_MPa']:.3f}  "
+            f"{n['d_corr']:.3f} | {mm['theta_deg']:.4f}  {mm['T']:.2f}  {mm['sigma_MPa']:.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

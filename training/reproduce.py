@@ -1,0 +1,156 @@
+"""``sma-gym reproduce``: the paper's simulation study (its Figs. 3–5) and the RMSE tables.
+
+Writes to ``--out`` (default ``results/reproduce``): ``fig3_states.png`` (true vs EKF-UI
+estimated θ, ω, T, σ), ``fig4_errors.png`` (estimation errors, EKF-UI and the plain EKF),
+``fig5_unknown_input.png`` (ξ̇ vs d̂), ``rmse.md``/``rmse.csv`` (every estimator, nominal plant)
+and ``mismatch.md``/``mismatch.csv`` (plant h0, k_s, m_load × 0.8 and × 1.2, observers nominal).
+The study itself is :func:`observers.study.run_study`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import os
+import tempfile
+from pathlib import Path
+
+HELP = "run the paper's observer simulation study: Figs. 3-5 equivalents and RMSE tables"
+
+COLUMNS = (
+    ("theta_deg", "θ RMSE (deg)", ".4f"),
+    ("omega", "ω RMSE (rad/s)", ".4f"),
+    ("T", "T RMSE (°C)", ".3f"),
+    ("sigma_MPa", "σ RMSE (MPa)", ".3f"),
+    ("d_corr", "corr(d̂ 50 ms, ξ̇)", ".3f"),
+    ("T_max", "max abs T err (°C)", ".2f"),
+    ("sigma_MPa_max", "max abs σ err (MPa)", ".2f"),
+    ("events", "gated/reset steps", "d"),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="output folder")
+    parser.add_argument("--seed", type=int, default=0, help="measurement-noise seed (default 0)")
+    parser.add_argument("--no-mismatch", action="store_true", help="skip the ±20 %% mismatch runs")
+
+
+def write_text(path: Path, text: str) -> None:
+    """Atomically write ``text`` (temporary file beside ``path``, then ``os.replace``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def tables(rows: list[tuple[str, dict[str, dict[str, float]]]], label: str) -> tuple[str, str]:
+    """(Markdown, CSV) of ``rows`` = [(scenario, {estimator: metrics})]."""
+    head = ["scenario", "estimator", *(c[1] for c in COLUMNS)]
+    md = [f"| {' | '.join(head)} |", "|" + "---|" * len(head)]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["scenario", "estimator", *(c[0] for c in COLUMNS)])
+    for scenario, metrics in rows:
+        for name, m in metrics.items():
+            md.append(f"| {scenario} | {name} | " + " | ".join(format(m[k], f) for k, _, f in COLUMNS) + " |")
+            w.writerow([scenario, name, *(repr(m[k]) for k, _, _ in COLUMNS)])
+    return f"{label}\n\n" + "\n".join(md) + "\n", buf.getvalue()
+
+
+def plot_figures(result, out: Path) -> list[Path]:
+    """Figs. 3–5 equivalents of the nominal run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from observers.study import _moving_average
+    from sma_gym.plotting import save_figure
+
+    tr = result.nominal
+    t = tr.t
+    ui = result.outputs["EKF-UI (paper)"]["estimate"]
+    ekf = result.outputs["EKF (d̂ ≡ 0, same Q)"]["estimate"]
+    aekf = result.outputs["AEKF (ξ̇ random-walk state)"]["estimate"]
+    scale = np.array([180 / np.pi, 1.0, 1.0, 1e-6])
+    labels = ["θ (deg)", "ω (rad/s)", "T (°C)", "σ (MPa)"]
+    paths = []
+
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9), constrained_layout=True)
+    for i, ax in enumerate(axes):
+        ax.plot(t, tr.state[:, i] * scale[i], color="k", lw=1.2, label="true")
+        ax.plot(t, ui[:, i] * scale[i], "--", color="C0", lw=1.0, label="EKF-UI")
+        ax.set_ylabel(labels[i])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Fig. 3: true vs EKF-UI estimated states (noise 1e-3 rad, dt = 10 ms)")
+    paths.append(save_figure(fig, out / "fig3_states.png"))
+
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9), constrained_layout=True)
+    for i, ax in enumerate(axes):
+        ax.plot(t, (tr.state[:, i] - ekf[:, i]) * scale[i], color="C1", lw=0.8, label="EKF (d̂ ≡ 0)")
+        ax.plot(t, (tr.state[:, i] - ui[:, i]) * scale[i], color="C0", lw=0.8, label="EKF-UI")
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel("error " + labels[i])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Fig. 4: estimation errors e = x − x̂")
+    paths.append(save_figure(fig, out / "fig4_errors.png"))
+
+    steps = max(1, round(result.config.d_window / result.config.dt))
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), constrained_layout=True)
+    for ax in axes:
+        ax.plot(t, aekf[:, 4], color="C2", lw=0.6, alpha=0.7, label="AEKF ξ̇ state")
+        ax.plot(t, _moving_average(ui[:, 4], steps), color="C0", lw=0.6, label="EKF-UI d̂ (50 ms mean)")
+        ax.plot(t, tr.xi_rate, color="k", lw=1.4, zorder=3, label="true ξ̇")
+        ax.set_ylabel("ξ̇ (1/s)")
+        ax.grid(alpha=0.3)
+    axes[1].set_xlim(5.0, t[-1])
+    lo, hi = np.percentile(tr.xi_rate[t > 5.0], [0.5, 99.5])
+    pad = 0.3 * (hi - lo) + 1e-3
+    axes[1].set_ylim(lo - pad, hi + pad)
+    axes[1].set_title("t > 5 s, zoomed", fontsize=9)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Fig. 5: martensite fraction rate ξ̇ vs the unknown-input estimate d̂")
+    paths.append(save_figure(fig, out / "fig5_unknown_input.png"))
+    return paths
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from observers.study import MISMATCH_FIELDS, StudyConfig, run_study
+
+    start = time.perf_counter()
+    config = StudyConfig(seed=args.seed)
+    result = run_study(config, mismatch=not args.no_mismatch)
+    out: Path = args.out
+    fields = ", ".join(MISMATCH_FIELDS)
+    md, csv_text = tables(
+        [("nominal", result.metrics)],
+        f"Observer RMSE over t > {config.skip:g} s, measurement noise {config.noise_std:g} rad, "
+        f"dt = {config.dt:g} s, seed {config.seed} (`sma-gym reproduce`).",
+    )
+    write_text(out / "rmse.md", md)
+    write_text(out / "rmse.csv", csv_text)
+    print(md)
+    if result.mismatch_metrics:
+        rows = [(f"plant {fields} × {f:g}", m) for f, m in result.mismatch_metrics.items()]
+        md, csv_text = tables(rows, f"Model mismatch: the plant's {fields} scaled, the observers nominal.")
+        write_text(out / "mismatch.md", md)
+        write_text(out / "mismatch.csv", csv_text)
+        print(md)
+    for path in plot_figures(result, out):
+        print(f"  figure: {path}")
+    print(f"done in {time.perf_counter() - start:.1f} s; tables in {out}")
+    return 0
