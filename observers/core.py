@@ -208,16 +208,16 @@ def saturation(s, eps):
 
 
 @_jit
-def reinitialise(x, P, mem, y, cfg):
-    """Restart from the measurement: θ̂ = y, ω̂ = 0, T̂ and σ̂ kept (the reset guess if not
-    finite), d̂ = 0, P = diag(P0)."""
+def reinitialise(x, P, mem, y, cfg, keep):
+    """Restart from the measurement: θ̂ = y, ω̂ = 0, d̂ = 0, P = diag(P0); T̂ and σ̂ kept if
+    ``keep`` (after gated innovations), else back to the reset guess (after a non-finite step)."""
     n = x.shape[0]
     x0 = CFG_BLOCKS + 2 * n
     p0 = CFG_BLOCKS + n
     x[0] = y
     x[1] = 0.0
     for i in range(2, n):
-        if not math.isfinite(x[i]):
+        if not (keep and math.isfinite(x[i])):
             x[i] = cfg[x0 + i]
     if n == 5:
         x[4] = 0.0
@@ -253,16 +253,12 @@ def filter_step(x, P, mem, y, V, cfg, p):
     """
     if not (math.isfinite(y) and math.isfinite(V)):
         return EVENT_BAD_INPUT
-    n = x.shape[0]
-    x_prev = x.copy()
     predict(x, P, mem[MEM_D], V, cfg, p)
     e = y - x[0]
     S = P[0, 0] + cfg[CFG_R]
     event = EVENT_NONE
     if not (math.isfinite(e) and S > 0.0 and _all_finite(x, P)):
-        for i in range(n):
-            x[i] = x_prev[i]
-        reinitialise(x, P, mem, y, cfg)
+        reinitialise(x, P, mem, y, cfg, False)
         mem[MEM_NIS] = 0.0
         return EVENT_REINIT
     z = e / math.sqrt(S)
@@ -271,7 +267,7 @@ def filter_step(x, P, mem, y, V, cfg, p):
     if gate > 0.0 and abs(z) > gate:
         mem[MEM_REJECTED] += 1.0
         if mem[MEM_REJECTED] >= cfg[CFG_MAXREJ]:
-            reinitialise(x, P, mem, y, cfg)
+            reinitialise(x, P, mem, y, cfg, True)
             return EVENT_REINIT
         return EVENT_GATED
     mem[MEM_REJECTED] = 0.0
@@ -279,9 +275,7 @@ def filter_step(x, P, mem, y, V, cfg, p):
     if cfg[CFG_UI] > 0.0:
         mem[MEM_D] = -cfg[CFG_RHO] * saturation(e, cfg[CFG_EPS])
     if not _all_finite(x, P):
-        for i in range(n):
-            x[i] = x_prev[i]
-        reinitialise(x, P, mem, y, cfg)
+        reinitialise(x, P, mem, y, cfg, False)
         event = EVENT_REINIT
     return event
 

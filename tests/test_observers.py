@@ -1,0 +1,331 @@
+"""Observers: the study's figures (issue 3), covariance health, bad input, gating, the wrapper."""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sma_gym  # noqa: F401  (registers the envs)
+from observers import EKF, EKFUI, AugmentedEKF, EstimatedStateWrapper, core, make_estimator
+from observers.study import (
+    STUDY_ROWS,
+    StudyConfig,
+    d_correlation,
+    estimation_metrics,
+    run_estimator,
+    run_study,
+    simulate_plant,
+    study_voltage,
+)
+from sma_gym import SMAArmParams
+from sma_gym.env import SMAArmEnv
+
+UI, PLAIN = "EKF-UI (paper)", "EKF (d̂ ≡ 0, same Q)"
+ALLOWED_WARNINGS = (
+    # the [0, 5] V action box is the physical voltage range, by design (DESIGN.md)
+    "symmetric and normalized",
+    # gymnasium's checker says this of every wrapper: the estimated env *is* a wrapper by design
+    "is different from the unwrapped",
+)
+
+
+@pytest.fixture(scope="module")
+def study():
+    return run_study(StudyConfig(seed=0), mismatch=True)
+
+
+# --- the issue's figures ------------------------------------------------------------------
+def test_ekf_ui_meets_the_issue_accuracy(study):
+    m = study.metrics[UI]
+    assert m["theta_deg"] < 0.05
+    assert m["T"] < 1.0
+    assert m["sigma_MPa"] < 2.0
+    assert m["d_corr"] >= 0.8
+    assert m["events"] == 0 and m["finite"]
+
+
+def test_unknown_input_beats_the_plain_ekf_on_stress(study):
+    assert study.metrics[UI]["sigma_MPa"] < study.metrics[PLAIN]["sigma_MPa"]
+    assert study.metrics[UI]["T"] < study.metrics[PLAIN]["T"]
+
+
+def test_every_estimator_is_in_the_table_and_finite(study):
+    assert set(study.metrics) == set(STUDY_ROWS)
+    for m in study.metrics.values():
+        assert m["finite"] and m["theta_deg"] < 0.5
+
+
+def test_mismatch_estimates_stay_bounded(study):
+    assert set(study.mismatch_metrics) == {0.8, 1.2}
+    for factor, rows in study.mismatch_metrics.items():
+        for name, m in rows.items():
+            assert m["finite"], (factor, name)
+            assert m["theta_deg"] < 0.5, (factor, name, m)
+            assert m["T_max"] < 15.0, (factor, name, m)
+            assert m["sigma_MPa_max"] < 60.0, (factor, name, m)
+
+
+def test_study_profile_and_start_offset():
+    t = np.array([0.0, 1.99, 2.0, 2.99, 3.0, 49.99, 50.0, 79.0])
+    v = study_voltage(t)
+    assert v[0] == v[1] == 0.0 and v[2] == v[3] == 5.0
+    assert v[4] == pytest.approx(1.0 + 0.15 * math.sin(2 * math.pi * 3.0 / 15.0))
+    assert v[6] == v[7] == 0.0
+
+
+def test_study_is_deterministic():
+    cfg = StudyConfig(seconds=10.0, seed=3)
+    a, b = simulate_plant(None, cfg), simulate_plant(None, cfg)
+    np.testing.assert_array_equal(a.measured, b.measured)
+    ra, rb = run_estimator("ekf_ui", a), run_estimator("ekf_ui", b)
+    np.testing.assert_array_equal(ra["estimate"], rb["estimate"])
+
+
+def test_d_correlation_detects_unrelated_signals():
+    rng = np.random.default_rng(0)
+    x = np.sin(np.linspace(0, 20, 2000))
+    assert d_correlation(x + 0.01 * rng.standard_normal(2000), x, 5) > 0.99
+    assert abs(d_correlation(rng.standard_normal(2000), x, 5)) < 0.2
+
+
+# --- filter arithmetic -------------------------------------------------------------------------
+def test_jacobian_matches_finite_differences():
+    p = SMAArmParams().core_vector()
+    h = 1e-3
+    x = np.array([0.1, 0.3, 70.0, 130.0])  # internal units: σ in MPa
+
+    def euler(z):
+        r = core.model_rates(z[0], z[1], z[2], z[3], 1.1, p)
+        return z + h * np.array(r)
+
+    F = np.zeros((4, 4))
+    core.model_jacobian(x, h, p, F)
+    for j in range(4):
+        dz = np.zeros(4)
+        dz[j] = 1e-6 * max(1.0, abs(x[j]))
+        col = (euler(x + dz) - euler(x - dz)) / (2 * dz[j])
+        np.testing.assert_allclose(F[:, j], col, rtol=1e-6, atol=1e-9)
+
+
+def test_single_euler_step_is_unstable_at_long_periods_so_the_filter_substeps():
+    p = SMAArmParams().core_vector()
+    x = SMAArmParams().cold_state()[:4] / np.array([1, 1, 1, core.SIGMA_SCALE])
+    F = np.zeros((4, 4))
+
+    def mechanical_mode(h):  # |λ| of the complex pair (the wire–arm mode, ω_n ≈ 61 rad/s)
+        core.model_jacobian(x, h, p, F)
+        lam = np.linalg.eigvals(F)
+        return np.abs(lam[np.abs(lam.imag) > 0]).max()
+
+    assert mechanical_mode(0.02) > 1.0
+    assert mechanical_mode(1e-3) < 1.0
+    assert EKFUI(dt=0.02).n_substeps == 20
+    assert EKFUI(dt=0.01).n_substeps == 10
+    tr = simulate_plant(None, StudyConfig(dt=0.02, seconds=20.0))
+    assert estimation_metrics(run_estimator("ekf_ui", tr), tr, StudyConfig(dt=0.02))["finite"]
+
+
+def _random_voltage_run(n_steps: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    env = SMAArmEnv(task="hold", episode_seconds=n_steps * 0.01, terminate_on_over_temperature=False)
+    env.reset(seed=seed)
+    volts = rng.uniform(0.0, 1.6, n_steps)
+    volts[rng.random(n_steps) < 0.02] = 5.0  # occasional full-voltage kicks
+    ys = np.zeros(n_steps)
+    a = np.zeros(1, dtype=np.float32)
+    for k in range(n_steps):
+        a[0] = volts[k]
+        obs, *_ = env.step(a)
+        ys[k] = obs[0]
+    return volts.astype(np.float32).astype(np.float64), ys
+
+
+@pytest.fixture(scope="module")
+def random_run():
+    return _random_voltage_run(100_000)
+
+
+@pytest.mark.parametrize("cls", [EKFUI, EKF, AugmentedEKF])
+def test_covariance_stays_symmetric_positive_definite_over_1e5_steps(cls, random_run):
+    volts, ys = random_run
+    est = cls()
+    n = est.n_states
+    covs = np.zeros((len(ys), n, n))
+    flagged = core.run_filter_covariances(est._x, est._P, est._mem, ys, volts, est._cfg, est._p, covs)
+    assert flagged >= 0
+    np.testing.assert_array_equal(covs, np.swapaxes(covs, 1, 2))
+    d = np.sqrt(np.einsum("kii->ki", covs))
+    corr = covs / (d[:, :, None] * d[:, None, :])
+    assert np.isfinite(corr).all()
+    assert np.linalg.eigvalsh(corr).min() > 0.0
+    np.linalg.cholesky(covs)  # raises LinAlgError if any is not positive definite
+    assert np.isfinite(est.estimate).all()
+
+
+def test_run_equals_step_loop_bit_for_bit():
+    volts, ys = _random_voltage_run(500, seed=1)
+    a, b = EKFUI(), EKFUI()
+    out = a.run(volts, ys)["estimate"]
+    loop = np.array([b.step(v, y) for v, y in zip(volts, ys, strict=True)])
+    np.testing.assert_array_equal(out, loop)
+    np.testing.assert_array_equal(a.P, b.P)
+
+
+# --- interface, bad input, gating ----------------------------------------------------------
+def test_reset_defaults_to_the_observers_own_cold_equilibrium():
+    params = SMAArmParams(k_s=0.12)
+    est = EKFUI(params=params)
+    x = est.reset()
+    np.testing.assert_allclose(x[:4], params.cold_state()[:4])
+    assert x[4] == 0.0
+    np.testing.assert_allclose(np.diag(est.P), est.tuning.P0)
+    assert est.P.shape == (4, 4) and AugmentedEKF().P.shape == (4, 4)
+    x = est.reset(x0=[0.1, 0.0, 60.0, 1.2e8])
+    np.testing.assert_allclose(x[:4], [0.1, 0.0, 60.0, 1.2e8])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_measurement_or_voltage_raises(bad):
+    est = EKFUI()
+    before = est.estimate
+    with pytest.raises(ValueError, match="finite"):
+        est.step(1.0, bad)
+    with pytest.raises(ValueError, match="finite"):
+        est.step(bad, -0.35)
+    np.testing.assert_array_equal(est.estimate, before)
+    with pytest.raises(ValueError, match=r"measurements\[2\]"):
+        est.run(np.ones(4), np.array([-0.35, -0.35, bad, -0.35]))
+
+
+def test_outlier_is_gated_then_filter_reinitialises_never_nan():
+    est = EKFUI()
+    for _ in range(50):
+        est.step(0.0, -0.35)
+    before = est.estimate
+    est.step(0.0, 1.0)  # a 1.35 rad glitch
+    assert est.gated and not est.reinitialised
+    assert abs(est.estimate[0] - before[0]) < 1e-3
+    for _ in range(est.tuning.max_rejections - 1):
+        est.step(0.0, 1.0)
+    assert est.reinitialised
+    assert est.estimate[0] == 1.0 and np.isfinite(est.estimate).all()
+    est.step(0.0, 1.0)
+    assert not est.gated and not est.reinitialised
+
+
+def test_diverging_prediction_reinitialises_to_the_reset_guess():
+    est = EKFUI()
+    est.reset(x0=[0.0, 0.0, 1e160, 1e8])  # T so large that the heat rate overflows
+    x = est.step(0.0, -0.3)
+    assert est.reinitialised and np.isfinite(x).all() and np.isfinite(est.P).all()
+    assert x[0] == -0.3 and x[2] == SMAArmParams().T_amb
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"Q": (1.0, 2.0)}, "Q must be 4"),
+        ({"R": -1.0}, "R must be"),
+        ({"rho": 0.0}, "rho must be"),
+        ({"P0": np.diag([1.0, 1.0, 1.0, 1.0]) + 0.1}, "diagonal"),
+        ({"n_substeps": 0}, "n_substeps"),
+        ({"bogus": 1}, "unknown EKFUI tuning"),
+    ],
+)
+def test_bad_tuning_raises(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        EKFUI(**kwargs)
+
+
+def test_ekf_rejects_sliding_mode_keywords_and_make_estimator_names():
+    with pytest.raises(ValueError, match="unknown EKF tuning"):
+        EKF(rho=1.0)
+    with pytest.raises(ValueError, match="unknown observer"):
+        make_estimator("kalman")
+    assert isinstance(make_estimator("aekf"), AugmentedEKF)
+
+
+# --- the estimated-state env ---------------------------------------------------------------------
+def _checked(fn, env):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fn(env)
+    unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
+    assert not unexpected
+
+
+def test_gymnasium_and_sb3_check_env():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    _checked(check_env, gym.make("sma_gym:SMAArmEstimated-v0", task="sine", render_mode="rgb_array"))
+    _checked(sb3_check_env, gym.make("sma_gym:SMAArmEstimated-v0", task="setpoint"))
+
+
+def test_make_rebuilds_from_spec_with_its_keywords():
+    kw = {"task": "sine", "dt": 0.02, "observer": "aekf", "gate": 50.0, "observer_params": {"h0": 25.0}}
+    env = gym.make("sma_gym:SMAArmEstimated-v0", **kw)
+    again = gym.make(env.spec)
+    wrapper = env.get_wrapper_attr("observer")
+    assert isinstance(wrapper, AugmentedEKF) and wrapper.params.h0 == 25.0 and wrapper.dt == 0.02
+    (o1, _), (o2, _) = env.reset(seed=4), again.reset(seed=4)
+    for _ in range(30):
+        a = np.array([1.5], dtype=np.float32)
+        o1, *_ = env.step(a)
+        o2, *_ = again.step(a)
+    np.testing.assert_array_equal(o1, o2)
+
+
+def test_wrapper_observation_info_and_initial_guess():
+    params = SMAArmParams()
+    env = gym.make("sma_gym:SMAArmEstimated-v0", task="hold")
+    true_start = [0.1, 0.0, 70.0, 1.3e8, 0.4]
+    obs, info = env.reset(seed=0, options={"state": true_start})
+    np.testing.assert_allclose(info["estimate"][:4], params.cold_state()[:4])  # not the truth
+    assert obs.dtype == np.float32 and obs.shape == (6,) and env.observation_space.contains(obs)
+    for _ in range(200):
+        obs, _, _, _, info = env.step(np.array([1.0], dtype=np.float32))
+        assert env.observation_space.contains(obs)
+    est = info["estimate"]
+    assert est.dtype == np.float64 and est.shape == (5,) and info["estimate_std"].shape == (4,)
+    np.testing.assert_allclose(obs[:5], est * [1, 1, 1, 1e-6, 1], rtol=1e-6)
+    assert obs[5] == np.float32(info["reference"])
+    assert abs(info["measured_angle"] - info["state"][0]) < 0.01
+    assert info["observer_reset"] is False and info["observer_gated"] is False
+    assert abs(est[0] - info["state"][0]) < 0.01  # converged onto the true start
+    obs, info = env.reset(seed=0, options={"observer_state": [0.0, 0.0, 40.0, 1.1e8]})
+    np.testing.assert_allclose(info["estimate"][:4], [0.0, 0.0, 40.0, 1.1e8])
+
+
+def test_wrapper_flags_gated_and_reinitialised_innovations():
+    env = EstimatedStateWrapper(SMAArmEnv(task="hold"), gate=1e-6, max_rejections=2)
+    env.reset(seed=0)
+    flags = []
+    for _ in range(6):
+        obs, _, _, _, info = env.step(np.array([0.5], dtype=np.float32))
+        flags.append((info["observer_gated"], info["observer_reset"]))
+        assert np.isfinite(obs).all()
+    assert (True, False) in flags and (False, True) in flags
+
+
+def test_wrapper_rejects_bad_observer_and_non_arm_envs():
+    with pytest.raises(ValueError, match="unknown observer"):
+        EstimatedStateWrapper(SMAArmEnv(), observer="ukf")
+    with pytest.raises(TypeError, match="SMAArmEnv"):
+        EstimatedStateWrapper(gym.make("Pendulum-v1"))
+
+
+def test_reproduce_writes_figures_and_tables(tmp_path):
+    from training.cli import main
+
+    assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch"]) == 0
+    for name in ("fig3_states.png", "fig4_errors.png", "fig5_unknown_input.png", "rmse.md", "rmse.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    rows = list(csv.DictReader((tmp_path / "rmse.csv").open(encoding="utf-8")))
+    assert [r["estimator"] for r in rows] == list(STUDY_ROWS)
+    assert float(rows[0]["theta_deg"]) < 0.05
