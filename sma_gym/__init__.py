@@ -24,7 +24,11 @@ if "SMAArm-v0" not in registry:
     )
 
 if "SMAArmEstimated-v0" not in registry:
-    register(id="SMAArmEstimated-v0", entry_point="observers.wrapper:make_estimated_env")
+    register(
+        id="SMAArmEstimated-v0",
+        entry_point="observers.wrapper:make_estimated_env",
+        vector_entry_point="observers.vector:SMAArmEstimatedVectorEnv",
+    )
 
 # The env pulls in numba and scipy (≈ 0.4 s): load it on first use, not on import.
 _LAZY = {"SMAArmEnv": "sma_gym.env", "plot_episode": "sma_gym.plotting"}

@@ -178,3 +178,74 @@ def test_errors():
     assert truncated[0]
     with pytest.raises(RuntimeError, match="DISABLED"):
         disabled.step(np.zeros((1, 1)))
+
+
+# --- the estimated-state vector env and the batched observer -----------------------------------
+def make_estimated_pair(n: int, mode: AutoresetMode, **kwargs):
+    native = gym.make_vec(
+        "sma_gym:SMAArmEstimated-v0",
+        num_envs=n,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=mode,
+        **kwargs,
+    )
+    sync = gym.make_vec(
+        "sma_gym:SMAArmEstimated-v0",
+        num_envs=n,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": mode},
+        **kwargs,
+    )
+    return native, sync
+
+
+@pytest.mark.parametrize("n", [3, 70])
+def test_estimated_equals_sync_vector_env_across_autoresets(n):
+    from observers.vector import SMAArmEstimatedVectorEnv
+
+    native, sync = make_estimated_pair(
+        n, AutoresetMode.NEXT_STEP, episode_seconds=0.6, randomize=RANDOMIZE, observer_params={"h0": 25.0}
+    )
+    assert isinstance(native.unwrapped, SMAArmEstimatedVectorEnv)
+    assert native.single_observation_space == sync.single_observation_space
+    assert run_pair(native, sync, 200) >= 3 * n
+
+
+def test_estimated_same_step_and_observer_options_equal_sync():
+    native, sync = make_estimated_pair(
+        2, AutoresetMode.SAME_STEP, episode_seconds=0.4, observer="ekf", task="sine"
+    )
+    assert run_pair(native, sync, 90) >= 4
+    options = {"observer_state": [0.0, 0.0, 60.0, 1.1e8], "reference": 0.1}
+    assert_same(native.reset(seed=3, options=options), sync.reset(seed=3, options=options))
+    actions = np.full((2, 1), 2.0, dtype=np.float32)
+    for _ in range(30):
+        assert_same(native.step(actions), sync.step(actions))
+    with pytest.raises(ValueError, match="x0"):
+        native.reset(options={"observer_state": [0.0, 1.0]})
+
+
+@pytest.mark.parametrize("name", ["ekf_ui", "aekf"])
+def test_batched_observer_equals_scalar_estimators(name):
+    from observers import make_estimator
+    from observers.vector import BatchedObserver
+
+    n = 65  # ≥ PARALLEL_MIN_ENVS: the parallel kernel
+    batched = BatchedObserver(make_estimator(name), n)
+    scalars = [make_estimator(name) for _ in range(n)]
+    rng = np.random.default_rng(0)
+    for k in range(120):
+        V = rng.uniform(0.0, 5.0, n)
+        y = -0.35 + 0.002 * k * rng.uniform(0.5, 1.5, n)
+        active = rng.uniform(size=n) < 0.9
+        batched.advance(V, y, active)
+        for i in np.flatnonzero(active):
+            scalars[i].advance(V[i], y[i])
+        if k == 60:
+            batched.reset([3, 7])
+            scalars[3].reset()
+            scalars[7].reset()
+    np.testing.assert_array_equal(batched.estimate, np.array([s.estimate for s in scalars]), strict=True)
+    np.testing.assert_array_equal(batched.estimate_std, np.array([s.estimate_std for s in scalars]))
+    with pytest.raises(ValueError, match="filter 2 must be finite"):
+        batched.advance(np.zeros(n), np.where(np.arange(n) == 2, np.nan, 0.0))

@@ -1,0 +1,202 @@
+"""Batched observers and the native vector version of `SMAArmEstimated-v0`.
+
+:class:`BatchedObserver` runs N copies of one estimator (EKF-UI, EKF or augmented EKF) in one
+numba call, ``prange`` over the filters, each step being :func:`observers.core.filter_step` —
+the scalar estimator's own compiled step, so a batched filter equals N scalar ones bit for bit.
+
+:class:`SMAArmEstimatedVectorEnv` is ``gym.make_vec("sma_gym:SMAArmEstimated-v0", num_envs=N,
+vectorization_mode="vector_entry_point")``: the native plant vector env
+(:class:`sma_gym.vector_env.SMAArmVectorEnv`) with a batched observer in place of N
+:class:`~observers.wrapper.EstimatedStateWrapper`; it equals a ``SyncVectorEnv`` of
+``SMAArmEstimated-v0`` step by step, across autoresets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numba
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from observers import core
+from observers.estimators import Estimator
+from observers.wrapper import _TO_OBS, OBS_HIGH, OBS_LOW, OBSERVER_KEYWORDS, EstimatedStateWrapper
+from sma_gym.env import SMAArmEnv
+from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
+
+__all__ = ["ESTIMATED_INFO_KEYS", "BatchedObserver", "SMAArmEstimatedVectorEnv", "filter_step_batch"]
+
+ESTIMATED_INFO_KEYS = (
+    *INFO_KEYS,
+    "estimate",
+    "estimate_std",
+    "measured_angle",
+    "observer_gated",
+    "observer_reset",
+)
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def _filter_step_one(i, x, P, mem, y, V, active, cfg, p, est, std, events):
+    if active[i]:
+        events[i] = core.filter_step(x[i], P[i], mem[i], y[i], V[i], cfg, p)
+        core.write_estimate(x[i], P[i], mem[i], est[i], std[i])
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
+def filter_step_batch(x, P, mem, y, V, active, cfg, p, est, std, events):
+    """:func:`observers.core.filter_step` for every filter with ``active[i]``, over the cores.
+
+    Shapes: x (N, n), P (N, n, n), mem (N, N_MEM) in the filter's internal units; y (N,) rad,
+    V (N,) volts, active (N,) bool; cfg and p shared by all filters; SI estimates into est (N, 5)
+    and std (N, 4); event codes into events (N,) int64.
+    """
+    for i in numba.prange(x.shape[0]):
+        _filter_step_one(i, x, P, mem, y, V, active, cfg, p, est, std, events)
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def filter_step_batch_serial(x, P, mem, y, V, active, cfg, p, est, std, events):
+    """:func:`filter_step_batch` on one core (small batches)."""
+    for i in range(x.shape[0]):
+        _filter_step_one(i, x, P, mem, y, V, active, cfg, p, est, std, events)
+
+
+class BatchedObserver:
+    """N filters of one estimator's model and tuning, stepped together.
+
+    Built from a scalar :class:`~observers.estimators.Estimator` (its compiled configuration
+    and its initial guess are shared by all filters): ``BatchedObserver(EKFUI(params), 4096)``.
+    """
+
+    def __init__(self, estimator: Estimator, num_filters: int) -> None:
+        if not isinstance(estimator, Estimator):
+            raise TypeError(f"estimator must be an observers Estimator, got {estimator!r}")
+        if isinstance(num_filters, bool) or not isinstance(num_filters, (int, np.integer)) or num_filters < 1:
+            raise ValueError(f"num_filters must be an integer >= 1, got {num_filters!r}")
+        n, m = int(num_filters), estimator.n_states
+        self.estimator, self.num_filters = estimator, n
+        self._cfg, self._p = estimator._cfg, estimator._p
+        self._x = np.zeros((n, m))
+        self._P = np.zeros((n, m, m))
+        self._mem = np.zeros((n, core.N_MEM))
+        self._est = np.zeros((n, 5))
+        self._std = np.zeros((n, 4))
+        self.events = np.zeros(n, dtype=np.int64)
+        self._kernel = filter_step_batch if n >= PARALLEL_MIN_ENVS else filter_step_batch_serial
+        self.default_start = self.initial_state(None)
+        self.reset(np.arange(n))
+
+    def initial_state(self, x0: Sequence[float] | None) -> tuple[np.ndarray, ...]:
+        """The filter start (internal units) of the scalar estimator's ``reset(x0=x0)``:
+        ``(x, P, estimate, estimate_std)``; raises its ValueError for a bad ``x0``."""
+        e = self.estimator
+        e.reset(x0=x0)
+        return e._x.copy(), e._P.copy(), e._est.copy(), e._std.copy()
+
+    def reset(self, rows: np.ndarray | Sequence[int], start: tuple[np.ndarray, ...] | None = None) -> None:
+        """Restart the filters ``rows`` at ``start`` (from :meth:`initial_state`; default the
+        estimator's own initial guess), with d̂ = 0."""
+        x, P, est, std = self.default_start if start is None else start
+        self._x[rows], self._P[rows], self._mem[rows] = x, P, 0.0
+        self._est[rows], self._std[rows], self.events[rows] = est, std, core.EVENT_NONE
+
+    def advance(self, voltages: np.ndarray, measurements: np.ndarray, active: np.ndarray | None = None):
+        """One control interval of every filter of ``active`` (default all): ``voltages`` (N,) V
+        applied over it, ``measurements`` (N,) rad at its end. Returns the event codes (N,)."""
+        n = self.num_filters
+        V = np.ascontiguousarray(voltages, dtype=np.float64)
+        y = np.ascontiguousarray(measurements, dtype=np.float64)
+        if V.shape != (n,) or y.shape != (n,):
+            raise ValueError(f"voltages and measurements must have shape ({n},), got {V.shape}, {y.shape}")
+        active = np.ones(n, dtype=np.bool_) if active is None else active
+        self._kernel(
+            self._x, self._P, self._mem, y, V, active, self._cfg, self._p, self._est, self._std, self.events
+        )
+        bad = np.flatnonzero(active & (self.events == core.EVENT_BAD_INPUT))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(
+                f"measured_angle and voltage of filter {i} must be finite, got measured_angle={y[i]!r}, "
+                f"voltage={V[i]!r}"
+            )
+        return self.events
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` of every filter, (N, 5) SI (a copy)."""
+        return self._est.copy()
+
+    @property
+    def estimate_std(self) -> np.ndarray:
+        """√diag P of every filter, (N, 4) SI (a copy)."""
+        return self._std.copy()
+
+
+class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
+    """N arms seen through N observers: the vector version of `SMAArmEstimated-v0`.
+
+    Takes the keywords of :class:`~sma_gym.vector_env.SMAArmVectorEnv` and those of
+    :class:`~observers.wrapper.EstimatedStateWrapper` (``observer``, ``observer_params`` and the
+    tuning). Observation (N, 6) float32 ``[θ̂, ω̂, T̂, σ̂ (MPa), d̂, θ_ref]``; info adds
+    ``"estimate"`` (N, 5), ``"estimate_std"`` (N, 4), ``"measured_angle"``, ``"observer_gated"``
+    and ``"observer_reset"`` (N,), with their ``_key`` masks. Reset option
+    ``{"observer_state": [θ, ω, T, σ (Pa)]}`` starts every reset filter there.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        observer_kw = {key: kwargs.pop(key) for key in OBSERVER_KEYWORDS if key in kwargs}
+        super().__init__(num_envs, autoreset_mode, max_episode_steps, **kwargs)
+        # The scalar wrapper validates the observer keywords and builds the estimator.
+        template = EstimatedStateWrapper(SMAArmEnv(**kwargs), **observer_kw)
+        self.observer_name = template.observer_name
+        self.observer = BatchedObserver(template.observer, self.num_envs)
+        self.single_observation_space = template.observation_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._start: tuple[np.ndarray, ...] | None = None
+
+    def reset(self, *, seed=None, options: dict[str, Any] | None = None):
+        """As :meth:`SMAArmVectorEnv.reset`, plus ``options["observer_state"]``."""
+        options = dict(options) if options else {}
+        x0 = options.pop("observer_state", None)
+        self._start = None if x0 is None else self.observer.initial_state(x0)
+        try:
+            return super().reset(seed=seed, options=options)
+        finally:
+            self._start = None
+
+    def _reset_arm(self, i: int, options: dict[str, Any]) -> None:
+        super()._reset_arm(i, options)
+        self.observer.reset([i], self._start)
+
+    def _after_advance(self, stepped: np.ndarray) -> None:
+        plant = SMAArmVectorEnv._observations(self)
+        self.observer.advance(self._voltage, plant[:, 0].astype(np.float64), stepped)
+
+    def _observations(self) -> np.ndarray:
+        plant = SMAArmVectorEnv._observations(self)
+        obs = np.empty((self.num_envs, 6), dtype=np.float32)
+        obs[:, :5] = self.observer._est * _TO_OBS
+        obs[:, 5] = plant[:, 1]
+        return np.clip(obs, OBS_LOW, OBS_HIGH, out=obs)
+
+    def _infos(self) -> dict[str, Any]:
+        info = super()._infos()
+        events = self.observer.events
+        info["estimate"] = self.observer.estimate
+        info["estimate_std"] = self.observer.estimate_std
+        info["measured_angle"] = SMAArmVectorEnv._observations(self)[:, 0].astype(np.float64)
+        info["observer_gated"] = events == core.EVENT_GATED
+        info["observer_reset"] = events == core.EVENT_REINIT
+        for key in ESTIMATED_INFO_KEYS[len(INFO_KEYS) :]:
+            info[f"_{key}"] = np.ones(self.num_envs, dtype=np.bool_)
+        return info
