@@ -13,6 +13,8 @@ from importlib import import_module
 # subcommand -> module that implements it
 COMMANDS = {
     "demo": "training.demo",
+    "train": "training.train",
+    "evaluate": "training.evaluate",
     "reproduce": "training.reproduce",
 }
 

@@ -10,16 +10,15 @@ Only numpy and gymnasium are imported here (no torch, no SB3).
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["ActionRepeat", "AngleHistory", "HistoryBuffer", "OracleState", "oracle_observation"]
+from controllers.policy import HistoryBuffer, oracle_observation
 
-PA_PER_MPA = 1e6
+__all__ = ["ActionRepeat", "AngleHistory", "HistoryBuffer", "OracleState", "oracle_observation"]
 
 
 def _check_count(name: str, value: Any, low: int = 1) -> int:
@@ -49,14 +48,6 @@ class ActionRepeat(gym.Wrapper):
         return obs, total, terminated, truncated, info
 
 
-def oracle_observation(info: dict[str, Any]) -> np.ndarray:
-    """[θ (rad), ω (rad/s), T (°C), σ (MPa), ξ (–), θ_ref (rad)] as float32, from a step's info."""
-    x = np.asarray(info["state"], dtype=np.float64)
-    if x.shape != (5,):
-        raise ValueError(f"info['state'] must be [θ, ω, T, σ, ξ], got shape {x.shape}")
-    return np.array([x[0], x[1], x[2], x[3] / PA_PER_MPA, x[4], info["reference"]], dtype=np.float32)
-
-
 class OracleState(gym.Wrapper):
     """Replace the observation by the true plant state of ``info["state"]`` and the reference
     (see `oracle_observation`): what an agent could do with a perfect observer."""
@@ -74,35 +65,6 @@ class OracleState(gym.Wrapper):
         return oracle_observation(info), reward, terminated, truncated, info
 
 
-class HistoryBuffer:
-    """The last ``length`` measured angles (rad) and applied voltages (V), oldest first.
-
-    The observation is [θ_meas(k−n+1) … θ_meas(k), V(k−n) … V(k−1), θ_ref(k)] (2n + 1 values):
-    each angle paired with the voltage that led to it. After `reset` the angle history is filled
-    with the first measurement and the voltages with 0 V (the plant starts at rest).
-    """
-
-    def __init__(self, length: int) -> None:
-        self.length = _check_count("length", length)
-        self._angles: deque[float] = deque(maxlen=self.length)
-        self._volts: deque[float] = deque(maxlen=self.length)
-
-    def reset(self, observation: np.ndarray) -> np.ndarray:
-        obs = np.asarray(observation, dtype=np.float64)
-        self._angles.extend([float(obs[0])] * self.length)
-        self._volts.extend([0.0] * self.length)
-        return self._vector(obs)
-
-    def push(self, observation: np.ndarray, voltage: float) -> np.ndarray:
-        obs = np.asarray(observation, dtype=np.float64)
-        self._angles.append(float(obs[0]))
-        self._volts.append(float(voltage))
-        return self._vector(obs)
-
-    def _vector(self, obs: np.ndarray) -> np.ndarray:
-        return np.array([*self._angles, *self._volts, obs[-1]], dtype=np.float32)
-
-
 class AngleHistory(gym.Wrapper):
     """Observation: a `HistoryBuffer` of ``length`` agent periods over an env whose observation
     is ``[θ_measured, θ_ref]`` (``SMAArm-v0``); the applied voltage comes from ``info["voltage"]``.
@@ -116,7 +78,9 @@ class AngleHistory(gym.Wrapper):
         if shape != (2,):
             raise ValueError(f"AngleHistory expects an observation [θ_measured, θ_ref], got shape {shape}")
         self.buffer = HistoryBuffer(length)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(2 * self.buffer.length + 1,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(2 * self.buffer.length + 1,), dtype=np.float32
+        )
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

@@ -1,0 +1,300 @@
+"""`PolicyController`: a trained Stable-Baselines3 policy behind the controller protocol.
+
+A saved policy is a folder with ``policy.json`` (a `PolicySpec`: algorithm, env id and keywords,
+the wrapper chain used in training, the voltage range), the SB3 ``model.zip`` and, if the
+observations were normalised, the frozen ``vecnormalize.pkl`` statistics. The controller replays
+that wrapper chain at the plant's control period: it holds each action for the action repeat,
+rebuilds the observation transform (true state, angle history), normalises with the frozen
+statistics and maps the agent's action from its [-1, 1] box back to volts.
+
+This module imports numpy only; torch and SB3 are imported by `PolicyController.load`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["POLICY_FILE", "HistoryBuffer", "PolicyController", "PolicySpec", "oracle_observation"]
+
+POLICY_FILE = "policy.json"
+SPEC_FORMAT = 1
+ALGOS = ("ppo", "sac", "td3")
+PA_PER_MPA = 1e6
+
+ACTION_REPEAT = "training.rl_wrappers.ActionRepeat"
+ORACLE_STATE = "training.rl_wrappers.OracleState"
+ANGLE_HISTORY = "training.rl_wrappers.AngleHistory"
+RESCALE_ACTION = "gymnasium.wrappers.RescaleAction"
+KNOWN_WRAPPERS = (ACTION_REPEAT, ORACLE_STATE, ANGLE_HISTORY, RESCALE_ACTION)
+
+
+def _check_count(name: str, value: Any, low: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def oracle_observation(info: Mapping[str, Any]) -> np.ndarray:
+    """[θ (rad), ω (rad/s), T (°C), σ (MPa), ξ (–), θ_ref (rad)] as float32, from a step's info."""
+    x = np.asarray(info["state"], dtype=np.float64)
+    if x.shape != (5,):
+        raise ValueError(f"info['state'] must be [θ, ω, T, σ, ξ], got shape {x.shape}")
+    return np.array([x[0], x[1], x[2], x[3] / PA_PER_MPA, x[4], info["reference"]], dtype=np.float32)
+
+
+class HistoryBuffer:
+    """The last ``length`` measured angles (rad) and applied voltages (V), oldest first.
+
+    Its vector is [θ_meas(k−n+1) … θ_meas(k), V(k−n) … V(k−1), θ_ref(k)] (2n + 1 values): each
+    angle paired with the voltage applied before it. `reset` fills the angles with the first
+    measurement and the voltages with 0 V (the plant starts at rest).
+    """
+
+    def __init__(self, length: int) -> None:
+        self.length = _check_count("history length", length)
+        self._angles: deque[float] = deque(maxlen=self.length)
+        self._volts: deque[float] = deque(maxlen=self.length)
+
+    def reset(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64)
+        self._angles.extend([float(obs[0])] * self.length)
+        self._volts.extend([0.0] * self.length)
+        return self._vector(obs)
+
+    def push(self, observation: np.ndarray, voltage: float) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64)
+        self._angles.append(float(obs[0]))
+        self._volts.append(float(voltage))
+        return self._vector(obs)
+
+    def _vector(self, obs: np.ndarray) -> np.ndarray:
+        return np.array([*self._angles, *self._volts, obs[-1]], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What `PolicyController.load` needs to rebuild a saved policy (the ``policy.json`` file).
+
+    algo: "ppo", "sac" or "td3"; env_id and env_kwargs: the plant-rate env it was trained on
+    (the observation it expects); wrappers: the training chain innermost first, as
+    ``(class path, kwargs)`` pairs; voltage_range: the env's action box (V); model_file and
+    vecnormalize_file: names inside the folder (None: no observation normalisation);
+    timesteps and seed: of the training run; command: the command line that produced it.
+    """
+
+    algo: str
+    env_id: str
+    voltage_range: tuple[float, float]
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    wrappers: tuple[tuple[str, Mapping[str, Any]], ...] = ()
+    model_file: str = "model.zip"
+    vecnormalize_file: str | None = "vecnormalize.pkl"
+    timesteps: int = 0
+    seed: int | None = None
+    command: str = ""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        low, high = (float(v) for v in self.voltage_range)
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(
+                f"voltage_range must be finite (low, high) with low < high, got {self.voltage_range}"
+            )
+        object.__setattr__(self, "voltage_range", (low, high))
+        wrappers = tuple((str(name), dict(kwargs or {})) for name, kwargs in self.wrappers)
+        for name, _ in wrappers:
+            if name not in KNOWN_WRAPPERS:
+                raise ValueError(
+                    f"unknown wrapper {name!r} in the policy spec; expected one of {KNOWN_WRAPPERS}"
+                )
+        object.__setattr__(self, "wrappers", wrappers)
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": SPEC_FORMAT,
+            "algo": self.algo,
+            "env_id": self.env_id,
+            "env_kwargs": dict(self.env_kwargs),
+            "wrappers": [{"name": name, "kwargs": dict(kwargs)} for name, kwargs in self.wrappers],
+            "voltage_range": list(self.voltage_range),
+            "model_file": self.model_file,
+            "vecnormalize_file": self.vecnormalize_file,
+            "timesteps": self.timesteps,
+            "seed": self.seed,
+            "command": self.command,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PolicySpec:
+        if data.get("format") != SPEC_FORMAT:
+            raise ValueError(f"policy spec format must be {SPEC_FORMAT}, got {data.get('format')!r}")
+        data = dict(data)
+        data.pop("format")
+        data["wrappers"] = tuple((w["name"], w.get("kwargs", {})) for w in data.get("wrappers", ()))
+        data["voltage_range"] = tuple(data["voltage_range"])
+        return cls(**data)
+
+    @classmethod
+    def read(cls, folder: str | Path) -> PolicySpec:
+        path = Path(folder) / POLICY_FILE
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} not found: a saved policy folder holds {POLICY_FILE}")
+        return cls.from_dict(json.loads(path.read_text()))
+
+
+class _Oracle:
+    def first(self, obs, info):
+        return oracle_observation(info)
+
+    next = first
+
+
+class _History:
+    def __init__(self, length: int) -> None:
+        self.buffer = HistoryBuffer(length)
+
+    def first(self, obs, info):
+        return self.buffer.reset(obs)
+
+    def next(self, obs, info):
+        return self.buffer.push(obs, info["voltage"])
+
+
+class PolicyController:
+    """An SB3 policy as a controller: ``act(observation, info)`` returns volts, shape (1,).
+
+    model: an SB3 algorithm (or anything with ``predict(obs, deterministic=True)``) trained on
+    `wrappers` over the plant-rate env; vecnormalize: frozen observation statistics (an SB3
+    ``VecNormalize`` or None); voltage_range: the env's action box (V). Each `act` call is one
+    control period of that env; a new action is computed every ``repeat`` calls and held between.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        *,
+        vecnormalize: Any = None,
+        wrappers: Sequence[tuple[str, Mapping[str, Any]]] = (),
+        voltage_range: tuple[float, float] | None = None,
+        spec: PolicySpec | None = None,
+    ) -> None:
+        self.model = model
+        self.vecnormalize = vecnormalize
+        self.spec = spec
+        self.repeat = 1
+        self._inner: list[Any] = []  # transforms applied every control period
+        self._outer: list[Any] = []  # transforms applied at decisions (outside the action repeat)
+        self._agent_range: tuple[float, float] | None = None
+        after_repeat = False
+        for name, kwargs in wrappers:
+            stage = self._outer if after_repeat else self._inner
+            if name == ACTION_REPEAT:
+                if after_repeat:
+                    raise ValueError("the wrapper chain holds ActionRepeat twice")
+                after_repeat = True
+                self.repeat = _check_count("ActionRepeat repeat", kwargs.get("repeat", 1))
+            elif name == ORACLE_STATE:
+                stage.append(_Oracle())
+            elif name == ANGLE_HISTORY:
+                stage.append(_History(kwargs.get("length", 8)))
+            elif name == RESCALE_ACTION:
+                self._agent_range = (float(kwargs["min_action"]), float(kwargs["max_action"]))
+            else:
+                raise ValueError(f"unknown wrapper {name!r}; expected one of {KNOWN_WRAPPERS}")
+        if self._agent_range is not None and voltage_range is None:
+            raise ValueError("a chain with RescaleAction needs voltage_range=(low, high) in volts")
+        self.voltage_range = None if voltage_range is None else tuple(float(v) for v in voltage_range)
+        self._to_volts = None
+        if self._agent_range is not None:
+            # Gymnasium's own map (float32 arithmetic), so the volts equal RescaleAction's bit for bit
+            from gymnasium.spaces import Box
+            from gymnasium.wrappers.utils import rescale_box
+
+            box = Box(np.float32(self.voltage_range[0]), np.float32(self.voltage_range[1]), (1,), np.float32)
+            lo, hi = (np.float32(v) for v in self._agent_range)
+            _, _, self._to_volts = rescale_box(box, lo, hi)
+        self._k = 0
+        self._held = np.zeros(1, dtype=np.float32)
+
+    # ------------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path, device: str = "cpu") -> PolicyController:
+        """Load a saved policy folder (``policy.json``, the model, the VecNormalize statistics)."""
+        folder = Path(path)
+        spec = PolicySpec.read(folder)
+        import stable_baselines3 as sb3  # the RL path only
+
+        algo = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[spec.algo]
+        model = algo.load(folder / spec.model_file, device=device)
+        vecnormalize = None
+        if spec.vecnormalize_file is not None:
+            import pickle
+
+            with open(folder / spec.vecnormalize_file, "rb") as f:
+                vecnormalize = pickle.load(f)
+            vecnormalize.training = False
+            vecnormalize.norm_reward = False
+        return cls(
+            model,
+            vecnormalize=vecnormalize,
+            wrappers=spec.wrappers,
+            voltage_range=spec.voltage_range,
+            spec=spec,
+        )
+
+    @property
+    def env_id(self) -> str:
+        """The env whose observations `act` expects (from the spec)."""
+        if self.spec is None:
+            raise ValueError("this PolicyController was built without a PolicySpec; it has no env id")
+        return self.spec.env_id
+
+    def make_env(self, **overrides: Any):
+        """The plant-rate env the policy was trained on, with ``overrides`` of its keywords
+        (e.g. a benchmark scenario's ``task`` or ``params``)."""
+        import gymnasium as gym
+
+        import sma_gym  # noqa: F401 - registers the ids
+
+        return gym.make(self.env_id, **{**self.spec.env_kwargs, **overrides})
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the held action and the observation history (the policy itself is deterministic)."""
+        self._k = 0
+        self._held = np.zeros(1, dtype=np.float32)
+
+    def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        """Volts, shape (1,), for this control period; call `reset` at the start of each episode."""
+        obs = np.asarray(observation, dtype=np.float32)
+        first = self._k == 0
+        for t in self._inner:
+            obs = t.first(obs, info) if first else t.next(obs, info)
+        if self._k % self.repeat == 0:
+            for t in self._outer:
+                obs = t.first(obs, info) if first else t.next(obs, info)
+            self._held = self._decide(obs)
+        self._k += 1
+        return self._held.copy()
+
+    def _decide(self, obs: np.ndarray) -> np.ndarray:
+        if not np.isfinite(obs).all():
+            raise ValueError(f"the policy's observation is not finite: {obs!r}")
+        if self.vecnormalize is not None:
+            obs = self.vecnormalize.normalize_obs(obs)
+        action, _ = self.model.predict(obs, deterministic=True)
+        a = np.asarray(action, dtype=np.float32).reshape(1)
+        if self._to_volts is not None:
+            a = self._to_volts(a)
+        if self.voltage_range is not None:
+            a = np.clip(a, *self.voltage_range)
+        return a.astype(np.float32)

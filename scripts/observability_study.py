@@ -1,0 +1,139 @@
+"""What the EKF-UI observer buys an RL agent: one algorithm, one budget, three observations.
+
+Variants (all on the same plant, reward and staircase task):
+
+- ``raw``: ``SMAArm-v0`` with an `AngleHistory` of 8 agent periods (measured angles and the
+  voltages applied), i.e. what an agent without an observer can see;
+- ``ekf_ui``: ``SMAArmEstimated-v0``, the EKF-UI estimate ``[θ̂, ω̂, T̂, σ̂, d̂, θ_ref]``;
+- ``oracle``: ``SMAArm-v0`` with `OracleState`, the true ``[θ, ω, T, σ, ξ, θ_ref]``.
+
+Each variant is trained with every seed (``sma-gym train`` settings, the YAML of the algorithm),
+then its best checkpoint is run at the plant period on held-out staircase episodes. Writes
+``runs.csv`` (one row per run) and ``table.md`` (mean ± std over seeds) to ``--out``; finished
+runs are reused, so an interrupted study continues where it stopped.
+
+    PYTHONPATH=. python scripts/observability_study.py --algo ppo --seeds 0 1 2 -n 300000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from training.evaluate import evaluate_folder
+from training.rl_common import write_text
+from training.train import TrainConfig, train
+
+VARIANTS = {  # name -> (env id, observation wrapper, description)
+    "raw": ("SMAArm-v0", "history", "measured angle + voltage history (8 × 0.1 s)"),
+    "ekf_ui": ("SMAArmEstimated-v0", "none", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
+    "oracle": ("SMAArm-v0", "oracle", "true state [θ, ω, T, σ, ξ] from info"),
+}
+EVAL_SEEDS = (100, 101, 102, 103, 104)
+
+
+def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path) -> dict:
+    """Train (or reuse) one run and evaluate its best policy on the held-out episodes."""
+    env_id, wrapper, _ = VARIANTS[variant]
+    folder = out / f"{variant}-s{seed}"
+    record = folder / "study.json"
+    if record.is_file():
+        return json.loads(record.read_text())
+    config = TrainConfig(
+        algo=algo,
+        out=folder,
+        env_id=env_id,
+        obs_wrapper=wrapper,
+        n_timesteps=n_timesteps,
+        seed=seed,
+        progress_bar=False,
+        command=f"study {variant} {algo} seed {seed}",
+    )
+    t0 = time.perf_counter()
+    resume = (folder / "checkpoints" / "last.json").is_file()
+    result = train(config, resume=resume)
+    if result.interrupted:
+        raise KeyboardInterrupt
+    train_s = time.perf_counter() - t0
+    metrics = evaluate_folder(folder / "best", list(EVAL_SEEDS), "steps", {})
+    row = {
+        "variant": variant,
+        "algo": algo,
+        "seed": seed,
+        "timesteps": result.num_timesteps,
+        "train_seconds": round(train_s, 1),
+        "rmse_deg": float(np.mean([m.rmse_deg for m in metrics])),
+        "peak_T": float(max(m.peak_T for m in metrics)),
+        "over_temperature": int(sum(m.over_temperature for m in metrics)),
+        "mean_return": float(np.mean([m.episode_return for m in metrics])),
+    }
+    write_text(record, json.dumps(row, indent=2) + "\n")
+    return row
+
+
+def table(rows: list[dict], algo: str, n_timesteps: int) -> str:
+    """Markdown: mean ± std over seeds of each variant."""
+    lines = [
+        f"{algo.upper()}, {n_timesteps} agent steps (0.1 s each) per run; held-out staircase episodes, "
+        f"seeds {EVAL_SEEDS[0]}–{EVAL_SEEDS[-1]}.",
+        "",
+        "| observation | seeds | staircase RMSE (°) | per seed | peak T (°C) | episodes over T_max | "
+        "return | training (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for variant, (_, _, text) in VARIANTS.items():
+        sel = [r for r in rows if r["variant"] == variant]
+        if not sel:
+            continue
+        rmse = np.array([r["rmse_deg"] for r in sel])
+        std = float(rmse.std(ddof=1)) if len(sel) > 1 else math.nan
+        per_seed = ", ".join(f"{v:.2f}" for v in rmse)
+        lines.append(
+            f"| {variant}: {text} | {len(sel)} | {rmse.mean():.2f} ± {std:.2f} | {per_seed} | "
+            f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
+            f"{np.mean([r['mean_return'] for r in sel]):.0f} | "
+            f"{np.mean([r['train_seconds'] for r in sel]):.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algo", default="ppo", choices=("ppo", "sac", "td3"))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("-n", "--n-timesteps", type=int, default=300_000, help="agent steps per run")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--out", type=Path, default=Path("runs/observability"))
+    parser.add_argument("--table", type=Path, help="also copy table.md here (e.g. docs/img/observability.md)")
+    args = parser.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+    rows = []
+    for seed in args.seeds:  # seed-major: a partial study already compares every variant
+        for variant in args.variants:
+            row = run_one(variant, args.algo, seed, args.n_timesteps, args.out)
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    keys = list(rows[0])
+    csv = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
+    write_text(args.out / "runs.csv", "\n".join(csv) + "\n")
+    md = table(rows, args.algo, args.n_timesteps)
+    write_text(args.out / "table.md", md)
+    if args.table is not None:
+        write_text(args.table, md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

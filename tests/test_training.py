@@ -1,0 +1,247 @@
+"""The RL pipeline: hyperparameter files, training end to end, save/load, resume, Ctrl-C, the
+policy adapter at the plant period, the shipped policy, and no torch outside the RL paths."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sma_gym  # noqa: F401
+from controllers.policy import PolicyController, PolicySpec
+from training import train as train_mod
+from training.evaluate import run_episode
+from training.rl_common import ZooConfig, load_hyperparams, make_env, parse_assignment
+from training.train import TrainConfig, resolve, train
+
+pytest.importorskip("stable_baselines3")
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "training" / "policies" / "ppo_ekfui"
+ENV_KWARGS = {"episode_seconds": 3.0}  # 30 agent steps per episode
+# a few hundred steps per algorithm: small batches, early learning starts
+TINY = {
+    "ppo": {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2},
+    "sac": {
+        "learning_starts": 50,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "batch_size": 32,
+        "buffer_size": 2000,
+    },
+    "td3": {
+        "learning_starts": 50,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "batch_size": 32,
+        "buffer_size": 2000,
+    },
+}
+
+
+def tiny_config(tmp_path: Path, algo: str, **kwargs) -> TrainConfig:
+    base = {
+        "algo": algo,
+        "out": tmp_path / algo,
+        "env_id": "SMAArm-v0",
+        "env_kwargs": ENV_KWARGS,
+        "hyperparams": TINY[algo],
+        "n_timesteps": 256,
+        "eval_freq": 128,
+        "eval_episodes": 1,
+        "checkpoint_freq": 128,
+        "progress_bar": False,
+    }
+    return TrainConfig(**{**base, **kwargs})
+
+
+def wrapped_actions(folder: Path, seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Drive the training wrapper chain with the raw SB3 model: voltages applied and actions."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    spec = PolicySpec.read(folder)
+    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[spec.algo].load(folder / spec.model_file, device="cpu")
+    vn = PolicyController.load(folder).vecnormalize
+    env = make_env(spec.env_id, {**spec.env_kwargs, "episode_seconds": 50.0}, spec.wrappers)
+    obs, _ = env.reset(seed=seed)
+    volts, actions = [], []
+    for _ in range(n):
+        action, _ = model.predict(vn.normalize_obs(obs) if vn is not None else obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        volts.append(info["voltage"])
+        actions.append(action[0])
+        assert not (terminated or truncated)
+    return np.array(volts), np.array(actions)
+
+
+def controller_volts(folder: Path, seed: int, n_steps: int) -> np.ndarray:
+    """The same policy as a `PolicyController` at the plant period: the voltage of every step."""
+    controller = PolicyController.load(folder)
+    env = controller.make_env(episode_seconds=50.0)
+    obs, info = env.reset(seed=seed)
+    controller.reset(seed=seed)
+    volts = []
+    for _ in range(n_steps):
+        obs, _, _, _, info = env.step(controller.act(obs, info))
+        volts.append(info["voltage"])
+    return np.array(volts)
+
+
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_hyperparams_files_parse_for_both_env_ids(algo):
+    for env_id in ("SMAArm-v0", "SMAArmEstimated-v0", "sma_gym:SMAArmEstimated-v0"):
+        zoo = ZooConfig.parse(load_hyperparams(algo, env_id))
+        names = [name for name, _ in zoo.env_wrapper]
+        assert names == ["training.rl_wrappers.ActionRepeat", "gymnasium.wrappers.RescaleAction"]
+        assert zoo.normalize is not None and zoo.normalize["norm_obs"] is True
+        kwargs = zoo.sb3_kwargs(1)
+        assert isinstance(kwargs["policy_kwargs"], dict)
+        assert ("action_noise" in kwargs) == (algo == "td3")
+
+
+def test_hyperparam_overrides_and_errors(tmp_path):
+    key, value = parse_assignment("learning_rate=1e-3")
+    assert (key, value) == ("learning_rate", 1e-3)
+    hp = load_hyperparams("ppo", "SMAArm-v0", overrides={"n_envs": 3, "n_timesteps": 1000})
+    zoo = ZooConfig.parse(hp)
+    assert zoo.n_envs == 3 and zoo.n_timesteps == 1000
+    with pytest.raises(ValueError, match="key=value"):
+        parse_assignment("learning_rate")
+    with pytest.raises(ValueError, match="no entry for env id 'Pendulum-v1'"):
+        load_hyperparams("ppo", "Pendulum-v1")
+    with pytest.raises(ValueError, match="algo must be one of"):
+        load_hyperparams("a2c", "SMAArm-v0")
+    with pytest.raises(ValueError, match="frame_stack"):
+        ZooConfig.parse({**hp, "frame_stack": 4})
+    with pytest.raises(ValueError, match="obs_wrapper"):
+        TrainConfig(algo="ppo", out=tmp_path, obs_wrapper="camera")
+
+
+def test_observation_wrapper_goes_outside_the_action_repeat(tmp_path):
+    _, chain = resolve(TrainConfig(algo="ppo", out=tmp_path, env_id="SMAArm-v0", obs_wrapper="history"))
+    assert [name.rsplit(".", 1)[1] for name, _ in chain] == ["ActionRepeat", "AngleHistory", "RescaleAction"]
+    env = make_env("SMAArm-v0", ENV_KWARGS, chain)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (17,) and env.action_space.low[0] == -1.0
+    obs, reward, *_ = env.step(np.array([1.0], dtype=np.float32))  # +1 → V_max for 10 control periods
+    assert obs[8:16].tolist() == [0.0] * 7 + [pytest.approx(5.0)]
+    plain = gym.make("SMAArm-v0", **ENV_KWARGS)
+    plain.reset(seed=0)
+    expected = sum(plain.step(np.array([5.0], dtype=np.float32))[1] for _ in range(10))
+    assert reward == pytest.approx(expected, rel=1e-12)  # the sum over the ten control periods
+
+
+@pytest.mark.parametrize(
+    ("algo", "env_id", "obs_wrapper"),
+    [("ppo", "SMAArm-v0", "history"), ("sac", "SMAArm-v0", "oracle"), ("td3", "SMAArmEstimated-v0", "none")],
+)
+def test_train_end_to_end_and_reload_gives_the_same_actions(tmp_path, algo, env_id, obs_wrapper):
+    result = train(tiny_config(tmp_path, algo, env_id=env_id, obs_wrapper=obs_wrapper))
+    assert result.num_timesteps >= 256 and not result.interrupted
+    for name in ("final", "best"):
+        assert (result.out / name / "policy.json").is_file()
+        assert (result.out / name / "vecnormalize.pkl").is_file()
+    assert (result.out / "evaluations.csv").read_text().count("\n") >= 3  # header + 2 evaluations
+    assert list((result.out / "tb").iterdir())
+    folder = result.out / "final"
+    volts, _ = wrapped_actions(folder, seed=3, n=12)
+    assert np.all((volts >= 0.0) & (volts <= 5.0))
+    # the controller at the plant period holds each action for 10 periods: the same voltages
+    per_step = controller_volts(folder, seed=3, n_steps=120)
+    np.testing.assert_array_equal(per_step, np.repeat(volts, 10))
+    # a second load predicts the same
+    np.testing.assert_array_equal(controller_volts(folder, seed=3, n_steps=120), per_step)
+
+
+def test_same_seed_same_policy(tmp_path):
+    a = train(tiny_config(tmp_path / "a", "ppo", n_timesteps=128))
+    b = train(tiny_config(tmp_path / "b", "ppo", n_timesteps=128))
+    assert (a.out / "final" / "vecnormalize.pkl").read_bytes() == (
+        b.out / "final" / "vecnormalize.pkl"
+    ).read_bytes()
+    np.testing.assert_array_equal(
+        controller_volts(a.out / "final", 0, 60), controller_volts(b.out / "final", 0, 60)
+    )
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_resume_continues_the_step_count(tmp_path, algo):
+    first = train(tiny_config(tmp_path, algo, n_timesteps=128))
+    last = json.loads((first.out / "checkpoints" / "last.json").read_text())
+    assert last["num_timesteps"] == first.num_timesteps == 128
+    assert (last["replay_buffer"] is not None) == (algo == "sac")
+    second = train(tiny_config(tmp_path, algo, n_timesteps=256), resume=True)
+    assert second.num_timesteps == 256
+    assert PolicySpec.read(second.out / "final").timesteps == 256
+    rows = (second.out / "evaluations.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == [128, 256]
+    with pytest.raises(ValueError, match="no checkpoint"):
+        train(tiny_config(tmp_path / "empty", algo), resume=True)
+
+
+def test_ctrl_c_saves_a_checkpoint_before_exiting(tmp_path, monkeypatch):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Interrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= 192:
+                raise KeyboardInterrupt
+            return True
+
+    original = train_mod._callbacks
+    monkeypatch.setattr(train_mod, "_callbacks", lambda *a: [*original(*a), Interrupt()])
+    result = train(tiny_config(tmp_path, "ppo", n_timesteps=1024))
+    assert result.interrupted and result.num_timesteps == 192
+    assert json.loads((result.out / "checkpoints" / "last.json").read_text())["num_timesteps"] == 192
+    assert PolicySpec.read(result.out / "final").timesteps == 192
+    assert not [f for f in (result.out / "checkpoints").iterdir() if ".tmp" in f.name]
+
+
+def test_policy_controller_rejects_unknown_chains():
+    with pytest.raises(ValueError, match="unknown wrapper"):
+        PolicyController(object(), wrappers=[("my.Wrapper", {})])
+    with pytest.raises(ValueError, match="voltage_range"):
+        PolicyController(
+            object(), wrappers=[("gymnasium.wrappers.RescaleAction", {"min_action": -1, "max_action": 1})]
+        )
+    with pytest.raises(ValueError, match="algo must be one of"):
+        PolicySpec(algo="dqn", env_id="SMAArm-v0", voltage_range=(0.0, 5.0))
+
+
+def test_shipped_policy_loads_and_meets_its_figures():
+    """One staircase episode on the EKF-UI env: never over T_max, RMSE within 1.5× of LQR on EKF-UI."""
+    from controllers.state_feedback import LQR
+
+    controller = PolicyController.load(SHIPPED)
+    assert controller.env_id == "SMAArmEstimated-v0"
+    env = controller.make_env(task="steps")
+    policy = run_episode(controller, env, seed=0)
+    lqr = run_episode(LQR.from_env(env), env, seed=0)
+    assert not policy.over_temperature and policy.peak_T < env.unwrapped.params.T_max
+    assert policy.steps == 5000
+    assert policy.rmse_deg <= 1.5 * lqr.rmse_deg, (policy, lqr)
+
+
+def test_controllers_and_env_work_without_torch():
+    code = (
+        "import sys; sys.modules['torch'] = None; sys.modules['stable_baselines3'] = None\n"
+        "import gymnasium as gym, numpy as np, sma_gym, observers, controllers\n"
+        "from controllers.policy import PolicyController, PolicySpec\n"
+        "import training.rl_wrappers, training.train, training.evaluate, training.cli\n"
+        "env = gym.make('sma_gym:SMAArmEstimated-v0', episode_seconds=1.0)\n"
+        "obs, info = env.reset(seed=0); env.step(np.array([1.0], dtype=np.float32))\n"
+        "training.cli.build_parser()\n"
+        "try:\n"
+        "    PolicyController.load('training/policies/ppo_ekfui')\n"
+        "except ImportError:\n"
+        "    print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"

@@ -1,0 +1,26 @@
+# PPO on the sma-gym envs, RL Baselines3 Zoo format (also usable by `python -m rl_zoo3.train`).
+# The agent acts every 10 control periods (0.1 s) on actions rescaled to [-1, 1]; observations
+# and returns are normalised (VecNormalize, statistics saved beside the model).
+SMAArmEstimated-v0: &default
+  n_envs: 8
+  n_timesteps: !!float 1.5e6
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  env_wrapper:
+    - training.rl_wrappers.ActionRepeat:
+        repeat: 10
+    - gymnasium.wrappers.RescaleAction:
+        min_action: -1.0
+        max_action: 1.0
+  n_steps: 256
+  batch_size: 256
+  gamma: 0.98
+  gae_lambda: 0.95
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: lin_3e-4
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(net_arch=[64, 64], log_std_init=-1.0)"
+
+SMAArm-v0: *default

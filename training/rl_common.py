@@ -1,0 +1,222 @@
+"""Shared pieces of the RL pipeline: RL-Zoo hyperparameter files, env construction, atomic saves.
+
+The hyperparameter files in ``training/hyperparams/<algo>.yml`` use the RL Baselines3 Zoo format
+(one entry per env id: ``n_timesteps``, ``policy``, ``n_envs``, ``normalize``, ``env_wrapper``,
+``policy_kwargs``, ``noise_type``/``noise_std`` and the algorithm's own keywords), so the same files
+serve the zoo. Nothing here imports torch or SB3 at module level.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import importlib
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "ALGOS",
+    "HYPERPARAMS_DIR",
+    "ZooConfig",
+    "atomic_write",
+    "load_hyperparams",
+    "make_env",
+    "parse_assignment",
+    "save_policy",
+]
+
+ALGOS = ("ppo", "sac", "td3")
+HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
+OBS_WRAPPERS = {
+    "none": None,
+    "oracle": ("training.rl_wrappers.OracleState", {}),
+    "history": ("training.rl_wrappers.AngleHistory", {"length": 8}),
+}
+ZOO_ONLY = ("frame_stack", "callback", "vec_env_wrapper", "normalize_kwargs")  # not supported here
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"key=value"`` → (key, value) with the value read as YAML (numbers, lists, strings);
+    ``1e-3``, which YAML 1.1 leaves a string, is a float."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ValueError(f"expected key=value, got {text!r}")
+    parsed = yaml.safe_load(value)
+    if isinstance(parsed, str):
+        with contextlib.suppress(ValueError):
+            parsed = float(parsed)
+    return key.strip(), parsed
+
+
+def load_hyperparams(
+    algo: str, env_id: str, path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The RL-Zoo entry of ``env_id`` in ``path`` (default ``hyperparams/<algo>.yml``), updated by
+    ``overrides``."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    path = HYPERPARAMS_DIR / f"{algo}.yml" if path is None else Path(path)
+    table = yaml.safe_load(path.read_text()) or {}
+    key = env_id.split(":")[-1]
+    if key not in table:
+        raise ValueError(f"{path} has no entry for env id {key!r}; it has {sorted(table)}")
+    return {**table[key], **dict(overrides or {})}
+
+
+def _linear_schedule(start: float) -> Callable[[float], float]:
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * start
+
+    return schedule
+
+
+def _wrapper_list(value: Any) -> tuple[tuple[str, dict[str, Any]], ...]:
+    """The zoo's ``env_wrapper``: a class path, or a list of paths / {path: kwargs} dicts."""
+    if value is None:
+        return ()
+    items = value if isinstance(value, list) else [value]
+    out = []
+    for item in items:
+        if isinstance(item, str):
+            out.append((item, {}))
+        elif isinstance(item, Mapping) and len(item) == 1:
+            ((name, kwargs),) = item.items()
+            out.append((str(name), dict(kwargs or {})))
+        else:
+            raise ValueError(
+                f"env_wrapper entries must be 'module.Class' or {{'module.Class': kwargs}}, got {item!r}"
+            )
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ZooConfig:
+    """One parsed RL-Zoo entry. n_timesteps: agent steps; normalize: VecNormalize keywords or
+    None (no normalisation); env_wrapper: ``(class path, kwargs)`` innermost first; algo_kwargs:
+    the rest, passed to the SB3 constructor (policy_kwargs still a string or a dict)."""
+
+    n_timesteps: int
+    policy: str
+    n_envs: int
+    normalize: Mapping[str, Any] | None
+    env_wrapper: tuple[tuple[str, Mapping[str, Any]], ...]
+    algo_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def parse(cls, hyperparams: Mapping[str, Any]) -> ZooConfig:
+        hp = dict(hyperparams)
+        unsupported = sorted(set(hp) & set(ZOO_ONLY))
+        if unsupported:
+            raise ValueError(f"hyperparameter(s) {unsupported} are not supported by sma-gym train")
+        n_timesteps = int(float(hp.pop("n_timesteps", 100_000)))
+        n_envs = hp.pop("n_envs", 1)
+        if n_timesteps < 1 or isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+            raise ValueError(f"n_timesteps and n_envs must be integers >= 1, got {n_timesteps}, {n_envs!r}")
+        normalize = hp.pop("normalize", False)
+        if isinstance(normalize, str):
+            normalize = ast.literal_eval(normalize)
+        if normalize is True:
+            normalize = {"norm_obs": True, "norm_reward": True}
+        elif normalize is False or normalize is None:
+            normalize = None
+        elif not isinstance(normalize, Mapping):
+            raise ValueError(
+                f"normalize must be true, false or a dict of VecNormalize keywords, got {normalize!r}"
+            )
+        return cls(
+            n_timesteps=n_timesteps,
+            policy=str(hp.pop("policy", "MlpPolicy")),
+            n_envs=n_envs,
+            normalize=None if normalize is None else dict(normalize),
+            env_wrapper=_wrapper_list(hp.pop("env_wrapper", None)),
+            algo_kwargs=hp,
+        )
+
+    def sb3_kwargs(self, n_actions: int) -> dict[str, Any]:
+        """The SB3 constructor keywords: schedules, policy_kwargs and action noise resolved."""
+        import numpy as np
+
+        kwargs = dict(self.algo_kwargs)
+        for key in ("learning_rate", "clip_range"):
+            value = kwargs.get(key)
+            if isinstance(value, str) and value.startswith("lin_"):
+                kwargs[key] = _linear_schedule(float(value[4:]))
+        policy_kwargs = kwargs.get("policy_kwargs")
+        if isinstance(policy_kwargs, str):
+            from torch import nn
+
+            kwargs["policy_kwargs"] = eval(policy_kwargs, {"__builtins__": {}, "dict": dict, "nn": nn})
+        noise_type = kwargs.pop("noise_type", None)
+        noise_std = float(kwargs.pop("noise_std", 0.1))
+        if noise_type == "normal":
+            from stable_baselines3.common.noise import NormalActionNoise
+
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), noise_std * np.ones(n_actions))
+        elif noise_type is not None:
+            raise ValueError(f"noise_type must be 'normal' or absent, got {noise_type!r}")
+        return kwargs
+
+
+def _import_class(path: str):
+    module, _, name = path.rpartition(".")
+    if not module:
+        raise ValueError(f"wrapper must be a 'module.Class' path, got {path!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+def make_env(env_id: str, env_kwargs: Mapping[str, Any], wrappers: Sequence[tuple[str, Mapping[str, Any]]]):
+    """``gym.make(env_id, **env_kwargs)`` wrapped by ``wrappers`` (innermost first)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import sma_gym  # noqa: F401 - registers the ids
+
+    env = gym.make(env_id, **dict(env_kwargs))
+    for name, kwargs in wrappers:
+        kwargs = dict(kwargs)
+        if name == "gymnasium.wrappers.RescaleAction":  # float32 bounds, as the action box
+            kwargs = {k: np.float32(v) for k, v in kwargs.items()}
+        env = _import_class(name)(env, **kwargs)
+    return env
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], None], suffix: str = "") -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``.
+
+    ``suffix`` keeps an extension that the writer insists on (SB3 appends ``.zip`` otherwise).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Atomically write ``text`` to ``path``."""
+    atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def save_policy(folder: str | Path, model: Any, vecnormalize: Any, spec: Any) -> None:
+    """Write a policy folder that `controllers.PolicyController.load` reads: the model, the
+    VecNormalize statistics (if any) and, last, ``policy.json`` (a `PolicySpec`)."""
+    import json
+
+    from controllers.policy import POLICY_FILE
+
+    folder = Path(folder)
+    atomic_write(folder / spec.model_file, lambda tmp: model.save(tmp), suffix=".zip")
+    if spec.vecnormalize_file is not None:
+        atomic_write(folder / spec.vecnormalize_file, lambda tmp: vecnormalize.save(tmp))
+    write_text(folder / POLICY_FILE, json.dumps(spec.to_dict(), indent=2) + "\n")

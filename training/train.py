@@ -1,0 +1,393 @@
+"""``sma-gym train``: PPO, SAC or TD3 on an sma-gym env, with RL-Zoo hyperparameters.
+
+A run folder (``--out``) receives:
+
+- ``final/`` and ``best/``: policy folders (``policy.json``, ``model.zip``, ``vecnormalize.pkl``)
+  that `controllers.PolicyController.load` reads; ``best`` is the best on the evaluation env;
+- ``checkpoints/``: the last periodic checkpoint (model, VecNormalize, replay buffer) and
+  ``last.json`` naming it, for ``--resume``;
+- ``evaluations.csv`` (agent steps, wall seconds, mean evaluation return), ``tb/`` (TensorBoard)
+  and ``run.json`` (the resolved configuration).
+
+Every file is written to a temporary name and renamed. Ctrl-C saves a checkpoint and ``final/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from training.rl_common import (
+    ALGOS,
+    OBS_WRAPPERS,
+    ZooConfig,
+    atomic_write,
+    load_hyperparams,
+    make_env,
+    parse_assignment,
+    save_policy,
+    write_text,
+)
+
+HELP = "train PPO, SAC or TD3 on an sma-gym env (hyperparameters from training/hyperparams/<algo>.yml)"
+DEFAULT_ENV_ID = "SMAArmEstimated-v0"
+EVAL_SEED_OFFSET = 1_000_003
+RESCALE = "gymnasium.wrappers.RescaleAction"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. env_kwargs: keywords of the env id; obs_wrapper: "none", "oracle" (true
+    state) or "history" (angle/voltage history); hyperparams: overrides of the YAML entry;
+    n_timesteps: agent steps (None: the YAML's); eval_freq and checkpoint_freq: agent steps between
+    evaluations / checkpoints; eval_episodes: episodes per evaluation."""
+
+    algo: str
+    out: Path
+    env_id: str = DEFAULT_ENV_ID
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    obs_wrapper: str = "none"
+    hyperparams: Mapping[str, Any] = field(default_factory=dict)
+    hyperparams_file: Path | None = None
+    n_timesteps: int | None = None
+    seed: int = 0
+    eval_freq: int = 20_000
+    eval_episodes: int = 5
+    checkpoint_freq: int = 50_000
+    progress_bar: bool = True
+    verbose: int = 0
+    command: str = ""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.obs_wrapper not in OBS_WRAPPERS:
+            raise ValueError(f"obs_wrapper must be one of {sorted(OBS_WRAPPERS)}, got {self.obs_wrapper!r}")
+        for name in ("eval_freq", "eval_episodes", "checkpoint_freq"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.n_timesteps is not None and self.n_timesteps < 1:
+            raise ValueError(f"n_timesteps must be >= 1, got {self.n_timesteps}")
+        object.__setattr__(self, "out", Path(self.out))
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """num_timesteps: agent steps done; interrupted: stopped by Ctrl-C; wall_seconds: this call."""
+
+    out: Path
+    num_timesteps: int
+    interrupted: bool
+    wall_seconds: float
+    best_mean_reward: float
+
+
+def resolve(config: TrainConfig) -> tuple[ZooConfig, tuple[tuple[str, dict[str, Any]], ...]]:
+    """The parsed YAML entry and the full wrapper chain (the observation wrapper goes just inside
+    RescaleAction, i.e. outside the action repeat)."""
+    hp = load_hyperparams(config.algo, config.env_id, config.hyperparams_file, config.hyperparams)
+    zoo = ZooConfig.parse(hp)
+    chain = [(name, dict(kwargs)) for name, kwargs in zoo.env_wrapper]
+    extra = OBS_WRAPPERS[config.obs_wrapper]
+    if extra is not None:
+        at = next((i for i, (name, _) in enumerate(chain) if name == RESCALE), len(chain))
+        chain.insert(at, (extra[0], dict(extra[1])))
+    return zoo, tuple(chain)
+
+
+def _vec_env(config: TrainConfig, chain, n_envs: int):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    def factory():
+        return Monitor(make_env(config.env_id, config.env_kwargs, chain))
+
+    return DummyVecEnv([factory] * n_envs)
+
+
+def _spec(config: TrainConfig, chain, vecnormalize, timesteps: int):
+    from controllers.policy import PolicySpec
+
+    base = make_env(config.env_id, config.env_kwargs, ())
+    space = base.action_space
+    base.close()
+    return PolicySpec(
+        algo=config.algo,
+        env_id=config.env_id,
+        env_kwargs=dict(config.env_kwargs),
+        wrappers=chain,
+        voltage_range=(float(space.low[0]), float(space.high[0])),
+        vecnormalize_file=None if vecnormalize is None else "vecnormalize.pkl",
+        timesteps=int(timesteps),
+        seed=config.seed,
+        command=config.command,
+    )
+
+
+class _Checkpoints:
+    """The checkpoint folder: numbered files and ``last.json`` (written last) naming them."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def save(self, model, off_policy: bool) -> None:
+        n = model.num_timesteps
+        names = {"model": f"model_{n}.zip", "vecnormalize": None, "replay_buffer": None}
+        atomic_write(self.folder / names["model"], lambda tmp: model.save(tmp), suffix=".zip")
+        vn = model.get_vec_normalize_env()
+        if vn is not None:
+            names["vecnormalize"] = f"vecnormalize_{n}.pkl"
+            atomic_write(self.folder / names["vecnormalize"], lambda tmp: vn.save(tmp))
+        if off_policy:
+            names["replay_buffer"] = f"replay_buffer_{n}.pkl"
+            atomic_write(self.folder / names["replay_buffer"], lambda tmp: model.save_replay_buffer(tmp))
+        write_text(self.folder / "last.json", json.dumps({"num_timesteps": n, **names}, indent=2) + "\n")
+        keep = {v for v in names.values() if v} | {"last.json"}
+        for f in self.folder.iterdir():
+            if f.name not in keep and not f.name.startswith("."):
+                f.unlink()
+
+    def last(self) -> dict[str, Any] | None:
+        path = self.folder / "last.json"
+        return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _callbacks(
+    config: TrainConfig, chain, zoo: ZooConfig, eval_env, checkpoints: _Checkpoints, off_policy, t0
+):
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    out = config.out
+
+    class SaveBest(BaseCallback):
+        def _on_step(self) -> bool:
+            vn = self.model.get_vec_normalize_env()
+            save_policy(out / "best", self.model, vn, _spec(config, chain, vn, self.model.num_timesteps))
+            return True
+
+    class RecordEval(BaseCallback):
+        def _on_step(self) -> bool:
+            rows = self.parent.rows
+            wall = time.perf_counter() - t0
+            rows.append(f"{self.model.num_timesteps},{wall:.1f},{self.parent.last_mean_reward:.4f}")
+            write_text(
+                out / "evaluations.csv", "timesteps,wall_seconds,mean_return\n" + "\n".join(rows) + "\n"
+            )
+            return True
+
+    class SeededEval(EvalCallback):
+        """EvalCallback on the same seeded episodes at every evaluation."""
+
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(config.seed + EVAL_SEED_OFFSET)
+            return super()._on_step()
+
+    class Checkpoint(BaseCallback):
+        def __init__(self, every: int) -> None:
+            super().__init__()
+            self.every = every
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.every == 0:
+                checkpoints.save(self.model, off_policy)
+            return True
+
+    evaluator = SeededEval(
+        eval_env,
+        n_eval_episodes=config.eval_episodes,
+        eval_freq=max(config.eval_freq // zoo.n_envs, 1),
+        deterministic=True,
+        callback_on_new_best=SaveBest(),
+        callback_after_eval=RecordEval(),
+        verbose=config.verbose,
+    )
+    previous = out / "evaluations.csv"
+    lines = previous.read_text().splitlines()[1:] if previous.is_file() else []
+    evaluator.rows = lines
+    evaluator.best_mean_reward = max((float(r.split(",")[2]) for r in lines), default=-np.inf)
+    return [evaluator, Checkpoint(max(config.checkpoint_freq // zoo.n_envs, 1))]
+
+
+def train(config: TrainConfig, resume: bool = False) -> TrainResult:
+    """Train (or, with ``resume``, continue from the last checkpoint in ``config.out``)."""
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[config.algo]
+    off_policy = config.algo != "ppo"
+    zoo, chain = resolve(config)
+    total = config.n_timesteps or zoo.n_timesteps
+    out = config.out
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoints = _Checkpoints(out / "checkpoints")
+    last = checkpoints.last() if resume else None
+    if resume and last is None:
+        raise ValueError(f"--resume: no checkpoint in {out / 'checkpoints'} (last.json is missing)")
+
+    env = _vec_env(config, chain, zoo.n_envs)
+    eval_env = _vec_env(config, chain, 1)
+    if zoo.normalize is not None:
+        gamma = zoo.algo_kwargs.get("gamma", 0.99)
+        if last is not None and last["vecnormalize"]:
+            env = VecNormalize.load(str(checkpoints.folder / last["vecnormalize"]), env)
+            env.training = True
+        else:
+            env = VecNormalize(env, gamma=gamma, **zoo.normalize)
+        eval_env = VecNormalize(
+            eval_env,
+            training=False,
+            norm_reward=False,
+            gamma=gamma,
+            **{k: v for k, v in zoo.normalize.items() if k not in ("norm_reward", "training")},
+        )
+    if last is None:
+        env.seed(config.seed)
+        write_text(
+            out / "run.json", json.dumps(_run_record(config, zoo, chain, total), indent=2, default=str) + "\n"
+        )
+        model = algo_cls(
+            zoo.policy,
+            env,
+            seed=config.seed,
+            tensorboard_log=str(out / "tb"),
+            verbose=config.verbose,
+            device="cpu",
+            **zoo.sb3_kwargs(env.action_space.shape[0]),
+        )
+    else:
+        model = algo_cls.load(
+            checkpoints.folder / last["model"], env=env, device="cpu", tensorboard_log=str(out / "tb")
+        )
+        if off_policy and last["replay_buffer"]:
+            model.load_replay_buffer(checkpoints.folder / last["replay_buffer"])
+        env.seed(config.seed + model.num_timesteps)  # fresh episodes after the resume point
+
+    t0 = time.perf_counter()
+    callbacks = _callbacks(config, chain, zoo, eval_env, checkpoints, off_policy, t0)
+    remaining = max(total - model.num_timesteps, 0)
+    interrupted = False
+    try:
+        if remaining:
+            model.learn(
+                remaining,
+                callback=callbacks,
+                progress_bar=config.progress_bar,
+                reset_num_timesteps=last is None,
+                tb_log_name=config.algo.upper(),
+            )
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"\ninterrupted at {model.num_timesteps} steps: saving a checkpoint", file=sys.stderr)
+    checkpoints.save(model, off_policy)
+    vn = model.get_vec_normalize_env()
+    save_policy(out / "final", model, vn, _spec(config, chain, vn, model.num_timesteps))
+    if not (out / "best").is_dir():
+        save_policy(out / "best", model, vn, _spec(config, chain, vn, model.num_timesteps))
+    env.close()
+    eval_env.close()
+    return TrainResult(
+        out, model.num_timesteps, interrupted, time.perf_counter() - t0, callbacks[0].best_mean_reward
+    )
+
+
+def _run_record(config: TrainConfig, zoo: ZooConfig, chain, total: int) -> dict[str, Any]:
+    record = asdict(config)
+    record["resolved"] = {
+        "n_timesteps": total,
+        "policy": zoo.policy,
+        "n_envs": zoo.n_envs,
+        "normalize": zoo.normalize,
+        "wrappers": chain,
+        "algo_kwargs": dict(zoo.algo_kwargs),
+    }
+    return record
+
+
+# --------------------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algo", choices=ALGOS, required=True, help="the SB3 algorithm")
+    parser.add_argument("--env", default=DEFAULT_ENV_ID, help=f"registered env id (default {DEFAULT_ENV_ID})")
+    parser.add_argument(
+        "--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help="env keywords (values read as YAML)"
+    )
+    parser.add_argument(
+        "--obs-wrapper",
+        choices=sorted(OBS_WRAPPERS),
+        default="none",
+        help="observation variant: none (the env's), oracle (true state), history (angle/voltage history)",
+    )
+    parser.add_argument(
+        "--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML entry"
+    )
+    parser.add_argument(
+        "--hyperparams-file", type=Path, help="YAML file (default training/hyperparams/<algo>.yml)"
+    )
+    parser.add_argument("-n", "--n-timesteps", type=int, help="agent steps (default: the YAML's n_timesteps)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", type=Path, help="run folder (default runs/<algo>-<env>-s<seed>)")
+    parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
+    parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
+    parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
+    parser.add_argument("--save-policy", type=Path, help="also copy the best policy folder here")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    env_id = args.env.split(":")[-1]
+    out = args.out or Path("runs") / f"{args.algo}-{env_id}-{args.obs_wrapper}-s{args.seed}"
+    return TrainConfig(
+        algo=args.algo,
+        out=out,
+        env_id=env_id,
+        env_kwargs=dict(parse_assignment(a) for a in args.env_kwargs),
+        obs_wrapper=args.obs_wrapper,
+        hyperparams=dict(parse_assignment(a) for a in args.hyperparams),
+        hyperparams_file=args.hyperparams_file,
+        n_timesteps=args.n_timesteps,
+        seed=args.seed,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq,
+        progress_bar=not args.no_progress,
+        verbose=args.verbose,
+        command="sma-gym train " + shlex.join(sys.argv[2:]) if sys.argv[1:2] == ["train"] else "",
+    )
+
+
+def copy_policy(src: Path, dst: Path) -> None:
+    """Copy a policy folder file by file (each atomically, ``policy.json`` last)."""
+    from controllers.policy import POLICY_FILE, PolicySpec
+
+    spec = PolicySpec.read(src)
+    for name in (spec.model_file, spec.vecnormalize_file, POLICY_FILE):
+        if name is not None:
+            data = (src / name).read_bytes()
+            atomic_write(dst / name, lambda tmp, data=data: tmp.write_bytes(data))
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    result = train(config, resume=args.resume)
+    print(
+        f"{config.algo} on {config.env_id} ({config.obs_wrapper}): {result.num_timesteps} agent steps in "
+        f"{result.wall_seconds:.0f} s, best evaluation return {result.best_mean_reward:.1f}; "
+        f"run folder {result.out}"
+    )
+    if args.save_policy is not None:
+        copy_policy(result.out / "best", args.save_policy)
+        print(f"  best policy copied to {args.save_policy}")
+    return 130 if result.interrupted else 0
