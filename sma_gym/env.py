@@ -365,10 +365,15 @@ class SMAArmEnv(gym.Env):
 
     # ------------------------------------------------------------------------------------
     def _applied_voltage(self, action) -> float:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (1,):
-            raise ValueError(f"action must have shape (1,) (voltage in V), got shape {a.shape}: {action!r}")
-        v = float(a[0])
+        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+            v = float(action[0])  # the common case, without the float64 copy (same value)
+        else:
+            a = np.asarray(action, dtype=np.float64)
+            if a.shape != (1,):
+                raise ValueError(
+                    f"action must have shape (1,) (voltage in V), got shape {a.shape}: {action!r}"
+                )
+            v = float(a[0])
         if not math.isfinite(v):
             raise ValueError(
                 f"action must be a finite voltage in [0, {self.episode_params.V_max}] V, got {v}"
@@ -384,7 +389,9 @@ class SMAArmEnv(gym.Env):
     def _observation(self) -> np.ndarray:
         theta = self._x[0] + self._measurement_noise()
         ref = self._ref_values[min(self._k, self.max_steps)]
-        return np.clip(np.array([theta, ref], dtype=np.float32), -np.pi, np.pi)
+        # Clipping to [-π, π] before the float32 cast gives the same float32 as clipping after.
+        pi = math.pi
+        return np.array([min(max(theta, -pi), pi), min(max(ref, -pi), pi)], dtype=np.float32)
 
     def _info(self) -> dict[str, Any]:
         return {
