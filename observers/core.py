@@ -144,33 +144,46 @@ def predict(x, P, d, V, cfg, p):
     """Time update over one control interval: ``n_sub`` Euler sub-steps at voltage V, in place.
 
     x ← f(x, V) + φ d, P ← F P Fᵀ + Q_sub at every sub-step, φ = [0, 0, 0, Ω h]ᵀ. For n = 5 the
-    unknown input is the state x[4] (a random walk) and ``d`` is ignored.
+    unknown input is the state x[4] (a random walk) and ``d`` is ignored. F = I + h A is used
+    through the sparsity of A: F P Fᵀ = P + h (M + Mᵀ) + h² M Aᵀ with M = A P.
     """
     n = x.shape[0]
     h = cfg[CFG_H]
-    F = np.empty((n, n))
-    FP = np.empty((n, n))
+    M = np.empty((n, n))
     for _ in range(int(cfg[CFG_NSUB])):
-        model_jacobian(x, h, p, F)
-        r0, r1, r2, r3 = model_rates(x[0], x[1], x[2], x[3], V, p)
+        th, T = x[0], x[2]
+        a22 = heat_rate_dT(T, p)
+        a10 = (p[GRAVITY_MOMENT] * math.sin(th) - p[K_S]) * p[INV_J]
+        a11 = -p[DAMPING] * p[INV_J]
+        a13 = p[AREA_R] * SIGMA_SCALE * p[INV_J]
+        a31 = -p[E_MOD] * p[R_OVER_L0] / SIGMA_SCALE
+        a32 = p[THETA_TH] * a22 / SIGMA_SCALE
+        a34 = p[OMEGA] / SIGMA_SCALE if n == 5 else 0.0
+        r0, r1, r2, r3 = model_rates(th, x[1], T, x[3], V, p)
         dd = x[4] if n == 5 else d
         x[0] += h * r0
         x[1] += h * r1
         x[2] += h * r2
         x[3] += h * (r3 + p[OMEGA] * dd / SIGMA_SCALE)
+        # M = A P, row by row (the rows of A)
+        for j in range(n):
+            M[0, j] = P[1, j]
+            M[1, j] = a10 * P[0, j] + a11 * P[1, j] + a13 * P[3, j]
+            M[2, j] = a22 * P[2, j]
+            M[3, j] = a31 * P[1, j] + a32 * P[2, j]
+            if n == 5:
+                M[3, j] += a34 * P[4, j]
+                M[4, j] = 0.0
+        hh = h * h
         for i in range(n):
-            for j in range(n):
-                acc = 0.0
-                for k in range(n):
-                    acc += F[i, k] * P[k, j]
-                FP[i, j] = acc
-        for i in range(n):
+            # (M Aᵀ)[i, j] = Σ_k M[i, k] A[j, k]
+            m0, m1, m2, m3 = M[i, 0], M[i, 1], M[i, 2], M[i, 3]
+            m4 = M[i, 4] if n == 5 else 0.0
+            mat = (m1, a10 * m0 + a11 * m1 + a13 * m3, a22 * m2, a31 * m1 + a32 * m2 + a34 * m4, 0.0)
             for j in range(i, n):
-                acc = 0.0
-                for k in range(n):
-                    acc += FP[i, k] * F[j, k]
-                P[i, j] = acc
-                P[j, i] = acc
+                v = P[i, j] + h * (M[i, j] + M[j, i]) + hh * mat[j]
+                P[i, j] = v
+                P[j, i] = v
         for i in range(n):
             P[i, i] += cfg[CFG_BLOCKS + i]
 
@@ -321,3 +334,28 @@ def run_filter_covariances(x, P, mem, ys, Vs, cfg, p, covs):
             flagged += 1
         covs[k] = P
     return flagged
+
+
+@_jit
+def estimate_arrays(x, P, mem):
+    """Freshly allocated ``(est, std)`` of :func:`write_estimate`."""
+    est = np.empty(5)
+    std = np.empty(4)
+    write_estimate(x, P, mem, est, std)
+    return est, std
+
+
+@_jit
+def step_and_observe(x, P, mem, y, V, ref, cfg, p, low, high):
+    """:func:`filter_step`, then the estimated-state observation, in one call (the wrapper's step).
+
+    Returns ``(event, obs, est, std)``: ``obs`` float32 ``[θ̂, ω̂, T̂, σ̂ (MPa), d̂, θ_ref]`` clipped
+    to ``[low, high]``, ``est`` and ``std`` as :func:`write_estimate` (SI), all freshly allocated.
+    """
+    event = filter_step(x, P, mem, y, V, cfg, p)
+    est, std = estimate_arrays(x, P, mem)
+    obs = np.empty(6, dtype=np.float32)
+    for i in range(6):
+        v = ref if i == 5 else (est[i] / SIGMA_SCALE if i == 3 else est[i])
+        obs[i] = min(max(v, low[i]), high[i])
+    return event, obs, est, std

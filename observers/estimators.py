@@ -169,8 +169,6 @@ class Estimator:
         self._x = np.zeros(self.n_states)
         self._P = np.zeros((self.n_states, self.n_states))
         self._mem = np.zeros(core.N_MEM)
-        self._est = np.zeros(5)
-        self._std = np.zeros(4)
         self.last_event = core.EVENT_NONE
         self.reset()
 
@@ -203,18 +201,17 @@ class Estimator:
         self._P[:] = P / np.outer(self._scale, self._scale)
         self._mem[:] = 0.0
         self.last_event = core.EVENT_NONE
-        core.write_estimate(self._x, self._P, self._mem, self._est, self._std)
-        return self._est.copy()
+        return self.estimate
 
     def step(self, voltage: float, measured_angle: float) -> np.ndarray:
         """One control interval: ``voltage`` (V) applied over it, ``measured_angle`` (rad) at its
         end. Returns ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]``; see ``last_event`` for a gated or re-initialised
         innovation. A non-finite voltage or angle raises ``ValueError``."""
         self.advance(voltage, measured_angle)
-        return self._est.copy()
+        return self.estimate
 
     def advance(self, voltage: float, measured_angle: float) -> int:
-        """:meth:`step` without the copy: updates :attr:`estimate` and returns the event code
+        """:meth:`step` without building the estimate array: returns the event code
         (``core.EVENT_NONE``, ``EVENT_GATED`` or ``EVENT_REINIT``)."""
         event = core.filter_step(
             self._x, self._P, self._mem, float(measured_angle), float(voltage), self._cfg, self._p
@@ -225,7 +222,6 @@ class Estimator:
                 f"voltage={voltage!r}"
             )
         self.last_event = event
-        core.write_estimate(self._x, self._P, self._mem, self._est, self._std)
         return event
 
     def run(self, voltages: np.ndarray, measurements: np.ndarray) -> dict[str, np.ndarray]:
@@ -248,7 +244,6 @@ class Estimator:
                 f"measurements[{done}]={ys[done]!r} and voltages[{done}]={Vs[done]!r} must be finite"
             )
         self.last_event = int(events[-1]) if len(events) else self.last_event
-        core.write_estimate(self._x, self._P, self._mem, self._est, self._std)
         return {"estimate": est, "std": std, "event": events}
 
     # ------------------------------------------------------------------------------------
@@ -265,13 +260,13 @@ class Estimator:
 
     @property
     def estimate(self) -> np.ndarray:
-        """The present ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]``."""
-        return self._est.copy()
+        """The present ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` (a new array)."""
+        return core.estimate_arrays(self._x, self._P, self._mem)[0]
 
     @property
     def estimate_std(self) -> np.ndarray:
-        """√diag P (4, SI)."""
-        return self._std.copy()
+        """√diag P (4, SI; a new array)."""
+        return core.estimate_arrays(self._x, self._P, self._mem)[1]
 
     @property
     def gated(self) -> bool:

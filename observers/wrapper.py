@@ -32,6 +32,7 @@ __all__ = ["OBSERVER_KEYWORDS", "OBS_HIGH", "OBS_LOW", "EstimatedStateWrapper", 
 OBS_LOW = np.array([-np.pi, -100.0, -50.0, -1000.0, -100.0, -np.pi], dtype=np.float32)
 OBS_HIGH = np.array([np.pi, 100.0, 500.0, 1000.0, 100.0, np.pi], dtype=np.float32)
 _TO_OBS = np.array([1.0, 1.0, 1.0, 1e-6, 1.0])  # SI estimate -> observation units
+_LOW, _HIGH = OBS_LOW.astype(np.float64), OBS_HIGH.astype(np.float64)
 
 OBSERVER_KEYWORDS = (
     "observer",
@@ -83,36 +84,37 @@ class EstimatedStateWrapper(gym.Wrapper):
         self.observer_name = observer
         self.observer = make_estimator(observer, params, base.dt, **tuning)
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
-        self._obs = np.zeros(6, dtype=np.float32)
-        self._scaled = np.zeros(5)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         options = dict(options) if options else {}
         x0 = options.pop("observer_state", None)
         obs, info = self.env.reset(seed=seed, options=options or None)
-        self.observer.reset(x0=x0)
-        return self._observe(obs, info, core.EVENT_NONE)
+        est = self.observer
+        est.reset(x0=x0)
+        estimate, std = core.estimate_arrays(est._x, est._P, est._mem)
+        observation = np.clip(np.append(estimate * _TO_OBS, obs[1]).astype(np.float32), OBS_LOW, OBS_HIGH)
+        return observation, self._add_info(info, obs, estimate, std, core.EVENT_NONE)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        event = self.observer.advance(info["voltage"], obs[0])
-        observation, info = self._observe(obs, info, event)
-        return observation, reward, terminated, truncated, info
-
-    def _observe(self, obs: np.ndarray, info: dict[str, Any], event: int):
         est = self.observer
-        estimate = est.estimate
-        np.multiply(estimate, _TO_OBS, out=self._scaled)
-        out = self._obs
-        out[:5] = self._scaled
-        out[5] = obs[1]
-        np.clip(out, OBS_LOW, OBS_HIGH, out=out)
+        event, observation, estimate, std = core.step_and_observe(
+            est._x, est._P, est._mem, float(obs[0]), info["voltage"], float(obs[1]), est._cfg, est._p,
+            _LOW, _HIGH,
+        )  # fmt: skip
+        if event == core.EVENT_BAD_INPUT:
+            raise ValueError(f"the measured angle must be finite, got {obs[0]!r}")
+        est.last_event = event
+        return observation, reward, terminated, truncated, self._add_info(info, obs, estimate, std, event)
+
+    @staticmethod
+    def _add_info(info: dict[str, Any], obs, estimate: np.ndarray, std: np.ndarray, event: int):
         info["estimate"] = estimate
-        info["estimate_std"] = est.estimate_std
+        info["estimate_std"] = std
         info["measured_angle"] = float(obs[0])
         info["observer_gated"] = event == core.EVENT_GATED
         info["observer_reset"] = event == core.EVENT_REINIT
-        return out.copy(), info
+        return info
 
 
 def make_estimated_env(**kwargs: Any) -> EstimatedStateWrapper:

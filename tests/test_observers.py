@@ -329,3 +329,20 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
     rows = list(csv.DictReader((tmp_path / "rmse.csv").open(encoding="utf-8")))
     assert [r["estimator"] for r in rows] == list(STUDY_ROWS)
     assert float(rows[0]["theta_deg"]) < 0.05
+
+
+@pytest.mark.parametrize("n", [4, 5])
+def test_sparse_covariance_propagation_equals_dense_F_P_Ft(n):
+    p = SMAArmParams().core_vector()
+    rng = np.random.default_rng(n)
+    x = np.array([0.1, 0.3, 70.0, 130.0, -0.2][:n])
+    L = rng.standard_normal((n, n))
+    P = L @ L.T + n * np.eye(n)
+    q = rng.uniform(0.0, 1.0, n)
+    cfg = core.make_config(n, 1e-3, 1, 1e-6, 0.0, 1.0, 0.0, 5, q, np.ones(n), x)
+    F = np.zeros((n, n))
+    core.model_jacobian(x, 1e-3, p, F)
+    expected = F @ P @ F.T + np.diag(q)
+    x1, P1 = x.copy(), P.copy()
+    core.predict(x1, P1, 0.0, 1.2, cfg, p)
+    np.testing.assert_allclose(P1, expected, rtol=1e-12, atol=1e-12)
