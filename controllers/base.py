@@ -8,7 +8,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Controller", "read_estimate", "read_reference", "unwrapped_params"]
+__all__ = ["BranchSelector", "Controller", "read_estimate", "read_reference", "unwrapped_params"]
 
 
 @runtime_checkable
@@ -61,3 +61,31 @@ def unwrapped_params(env):
 def voltage_action(voltage: float) -> np.ndarray:
     """A voltage (V) as the env's action, shape (1,) float32."""
     return np.array([voltage], dtype=np.float32)
+
+
+class BranchSelector:
+    """Which transformation branch the arm must move on: "heating" to rise, "cooling" to fall.
+
+    It switches when the error θ_ref − θ̂ (rad) passes ±``switch_band``, so an overshoot smaller
+    than the band is held rather than answered by a trip across the hysteresis (≈ 26 °C).
+    """
+
+    def __init__(self, switch_band: float) -> None:
+        if not (math.isfinite(switch_band) and switch_band > 0):
+            raise ValueError(f"switch_band must be a finite angle > 0 (rad), got {switch_band!r}")
+        self.switch_band = float(switch_band)
+        self.branch = "heating"
+
+    def reset(self) -> None:
+        """Back to heating: every episode starts from rest, cold or on its way up."""
+        self.branch = "heating"
+
+    def update(self, error: float) -> bool:
+        """Update with the error θ_ref − θ̂ (rad); True when the branch changed."""
+        new = self.branch
+        if error > self.switch_band:
+            new = "heating"
+        elif error < -self.switch_band:
+            new = "cooling"
+        changed, self.branch = new != self.branch, new
+        return changed

@@ -28,6 +28,7 @@ __all__ = [
     "branch_curve",
     "linearise",
     "operating_point",
+    "reduce_stress",
 ]
 
 BRANCHES = ("heating", "cooling")
@@ -53,6 +54,18 @@ class BranchCurve:
     sigma: np.ndarray
     xi: np.ndarray
 
+    @functools.cached_property
+    def _slope_table(self) -> tuple[np.ndarray, np.ndarray]:
+        order = np.argsort(self.temperature, kind="stable")
+        t = self.temperature[order]
+        grid = np.arange(t[0], t[-1] + 0.5, 0.5)
+        return grid, np.gradient(np.interp(grid, t, self.theta[order]), grid)
+
+    def slope(self, temperature: float) -> float:
+        """dθ/dT (rad/°C) of the branch at T (°C), on a 0.5 °C grid; 0 outside its band."""
+        grid, slope = self._slope_table
+        return float(np.interp(temperature, grid, slope, left=0.0, right=0.0))
+
     def at(self, theta: float) -> tuple[float, float, float]:
         """(T °C, σ Pa, ξ) on this branch at angle θ (rad), clamped to the branch's ends."""
         t = min(max(theta, self.theta[0]), self.theta[-1])
@@ -63,11 +76,16 @@ class BranchCurve:
         )
 
 
+@functools.lru_cache(maxsize=8)
+def _major_loop(params: SMAArmParams):
+    return quasi_static_loop(params, T_top=params.A_f + 40.0, T_bottom=params.T_amb + 1.0, rate=LOOP_RATE)
+
+
 @functools.lru_cache(maxsize=16)
 def branch_curve(params: SMAArmParams, branch: str) -> BranchCurve:
     """The heating or cooling branch of the plant's major loop (cached per parameter set)."""
     check_branch(branch)
-    loop = quasi_static_loop(params, T_top=params.A_f + 40.0, T_bottom=params.T_amb + 1.0, rate=LOOP_RATE)
+    loop = _major_loop(params)
     mask = loop.heating if branch == "heating" else ~loop.heating
     theta, temp, sigma, xi = loop.theta[mask], loop.temperature[mask], loop.sigma[mask], loop.xi[mask]
     if branch == "cooling":
@@ -151,3 +169,25 @@ def linearise(params: SMAArmParams, op: OperatingPoint, rel_step: float = 1e-6) 
     if not (np.isfinite(A).all() and np.isfinite(B).all()):
         raise ValueError(f"linearisation at {op} is not finite")
     return A, B
+
+
+def reduce_stress(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eliminate σ from a linearisation of :func:`linearise`: (A (3×3), B (3×1)) in ``[θ, ω, T]``.
+
+    On a held branch the rate form integrates to an algebraic stress σ = h(θ, T) (the
+    constitutive law with ξ = ξ(T, σ) of the branch, the memory fixed); in the 4-state model
+    this shows as a mode ``σ − h(θ, T)`` with an eigenvalue at 0 that no input moves. Its
+    slopes are read off the 4-state model: ∂h/∂θ = ∂σ̇/∂ω (the wire's stretch) and
+    ∂h/∂T = (∂σ̇/∂u)/(∂Ṫ/∂u) (the stress per degree on the branch).
+    """
+    if A.shape != (4, 4) or B.shape != (4, 1) or B[2, 0] == 0.0:
+        raise ValueError(f"expected a 4-state linearisation with ∂Ṫ/∂u != 0, got A {A.shape}, B {B.shape}")
+    dh_dtheta, dh_dT = A[3, 1], B[3, 0] / B[2, 0]
+    Ar = np.array(
+        [
+            [0.0, 1.0, 0.0],
+            [A[1, 0] + A[1, 3] * dh_dtheta, A[1, 1], A[1, 3] * dh_dT],
+            [0.0, 0.0, A[2, 2]],
+        ]
+    )
+    return Ar, np.array([[0.0], [0.0], [B[2, 0]]])

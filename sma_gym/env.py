@@ -185,7 +185,9 @@ def new_episode(
         x = p.cold_state()
     mem = physics.initial_memories(x, core)
 
-    if "reference" in options:
+    if "reference" in options and isinstance(options["reference"], Reference):
+        reference = options["reference"]  # a whole profile θ_ref(t)
+    elif "reference" in options:
         ref = options["reference"]
         if isinstance(ref, bool) or not isinstance(ref, (int, float, np.floating)) or not math.isfinite(ref):
             raise ValueError(f"options['reference'] must be a finite angle in rad, got {ref!r}")
@@ -257,7 +259,7 @@ class SMAArmEnv(gym.Env):
     hold 20 s), `measurement_noise_std` (1e-3 rad), `randomize` ({field: (low, high)} drawn
     uniformly at each reset), `reward` (RewardWeights or dict), `terminate_on_over_temperature`
     (True), `render_mode` ("rgb_array"). Reset options: `{"state": [θ, ω, T, σ, ξ]}`,
-    `{"reference": θ_ref}` (a constant reference for the episode).
+    `{"reference": θ_ref}` (a constant reference for the episode, or a `sma_gym.Reference` profile).
 
     Random streams: each reset draws three child seeds from `self.np_random`, one for the
     parameter draw, one for the reference and one for the measurement noise.

@@ -1,0 +1,75 @@
+"""`PID`: the baseline on the measured angle only, which needs neither model nor observer."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from controllers.base import read_reference, voltage_action
+
+__all__ = ["PID"]
+
+
+class PID:
+    """V = clamp(kp e + ki ∫e + kd ė_f, 0, v_max) on e = θ_ref − θ_measured (rad → V).
+
+    ``kp`` (V/rad), ``ki`` (V/(rad·s)), ``kd`` (V·s/rad), ``dt`` (s, the control period). The
+    derivative acts on the measurement (no kick on reference steps) through a first-order
+    filter of time constant ``derivative_tau`` (s). Anti-windup by conditional integration: the
+    integrator stops while the output sits on a limit that the error pushes into, so it cannot
+    wind down at V = 0 while the wire cools (cooling cannot be forced) nor up at V_max. The
+    measured angle is ``info["measured_angle"]`` (set by `observers.EstimatedStateWrapper`), else
+    the observation's first entry (the raw `SMAArm-v0` observation).
+    """
+
+    def __init__(
+        self,
+        kp: float,
+        ki: float,
+        kd: float,
+        dt: float,
+        v_max: float = 5.0,
+        derivative_tau: float = 0.05,
+    ) -> None:
+        for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite gain >= 0, got {value!r}")
+        for name, value in (("dt", dt), ("v_max", v_max), ("derivative_tau", derivative_tau)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        self.kp, self.ki, self.kd = float(kp), float(ki), float(kd)
+        self.dt, self.v_max, self.derivative_tau = float(dt), float(v_max), float(derivative_tau)
+        self.reset()
+
+    @classmethod
+    def from_env(cls, env, kp: float = 20.0, ki: float = 3.0, kd: float = 3.0, **kwargs) -> PID:
+        """Defaults tuned on `SMAArm-v0` (control period and V_max taken from the env)."""
+        base = env.unwrapped
+        return cls(kp, ki, kd, base.dt, v_max=base.params.V_max, **kwargs)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Clear the integrator and the derivative filter."""
+        self.integral = 0.0
+        self._last: float | None = None
+        self._rate = 0.0
+
+    def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        if "measured_angle" in info:
+            theta = float(info["measured_angle"])
+        else:
+            theta = float(np.asarray(observation).ravel()[0])
+        if not math.isfinite(theta):
+            raise ValueError(f"measured angle must be finite (rad), got {theta!r}")
+        error = read_reference(observation, info) - theta
+        if self._last is not None:
+            raw = (theta - self._last) / self.dt
+            alpha = self.dt / (self.derivative_tau + self.dt)
+            self._rate += alpha * (raw - self._rate)
+        self._last = theta
+        v = self.kp * error + self.ki * self.integral - self.kd * self._rate
+        if not ((v >= self.v_max and error > 0) or (v <= 0.0 and error < 0)):
+            self.integral += self.dt * error
+        return voltage_action(min(max(v, 0.0), self.v_max))

@@ -1,0 +1,101 @@
+"""`SlidingMode`: sliding-mode control of the arm on the estimated state, with a boundary layer.
+
+After Elahinia & Ashrafiuon (2002), who drove an SMA manipulator by a sliding surface on the
+angle error with the heat input as control. Here, on the active branch the arm follows the
+quasi-static angle g(T) of the branch with the lag of its slow mechanical mode (≈ ``lag`` s),
+so θ + lag·ω ≈ g(T) and d/dt(θ + lag·ω) ≈ g'(T) Ṫ with Ṫ = [u/R − h(T) A_s (T − T_amb)]/(m_w c_p)
+affine in the power u = V². With the sliding variable
+
+    s = (θ_ref − θ̂) − lag·ω̂ + λ ∫(θ_ref − θ̂) dt          (rad)
+
+the law makes ṡ = −η sat(s/Φ):
+
+    u = u_hold(T̂) + m_w c_p R [θ̇_ref + λ e + η sat(s/Φ)] / g'(T̂),      V = √clip(u, 0, V_max²)
+
+where u_hold(T̂) is the power that holds the estimated temperature (the convective loss, from
+:func:`sma_gym.statics.holding_voltage`) and g' the slope of the branch of the quasi-static loop
+(:mod:`controllers.model`), floored at ``min_slope`` outside the band, so the law heats at full
+power below the band and lets the wire cool at V = 0 when it must fall. The branch follows the
+error with the same hysteresis as the state-feedback laws; the integral term (λ, small) takes
+out the offset of a wrong loss model and stops while the output sits on a limit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from controllers.base import BranchSelector, read_estimate, read_reference, unwrapped_params, voltage_action
+from controllers.model import branch_curve
+from sma_gym.params import SMAArmParams
+from sma_gym.statics import holding_voltage
+
+__all__ = ["SlidingMode"]
+
+
+class SlidingMode:
+    """Boundary-layer sliding-mode law on the estimate (see the module doc for the law).
+
+    ``eta`` (rad/s): reaching rate; ``boundary`` Φ (rad): boundary-layer half width; ``lag`` (s):
+    the arm's lag behind g(T); ``lam`` λ (1/s): integral weight; ``min_slope`` (rad/°C);
+    ``switch_band`` (rad): branch hysteresis; ``state_key``: the info entry of the estimate.
+    """
+
+    def __init__(
+        self,
+        params: SMAArmParams,
+        dt: float,
+        eta: float = 0.25,
+        boundary: float = 0.05,
+        lag: float = 0.12,
+        lam: float = 0.5,
+        min_slope: float = math.radians(0.05),
+        switch_band: float = math.radians(1.5),
+        state_key: str = "estimate",
+    ) -> None:
+        for name, value in (("dt", dt), ("eta", eta), ("boundary", boundary), ("min_slope", min_slope)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name, value in (("lag", lag), ("lam", lam)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.params, self.dt, self.state_key = params, float(dt), state_key
+        self.eta, self.boundary, self.lag, self.lam = float(eta), float(boundary), float(lag), float(lam)
+        self.min_slope = float(min_slope)
+        self.selector = BranchSelector(switch_band)
+        self.u_max = params.V_max**2
+        self._gain = params.heat_capacity * params.resistance  # V² per (°C/s)
+        self.reset()
+
+    @classmethod
+    def from_env(cls, env, **kwargs) -> SlidingMode:
+        """Build from ``env.unwrapped.params`` and the env's control period."""
+        return cls(unwrapped_params(env), float(env.unwrapped.dt), **kwargs)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Clear the integral and the reference-rate memory; back to the heating branch."""
+        self.integral = 0.0
+        self._last_ref: float | None = None
+        self.selector.reset()
+
+    def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        x = read_estimate(info, self.state_key)
+        ref = read_reference(observation, info)
+        ref_rate = 0.0 if self._last_ref is None else (ref - self._last_ref) / self.dt
+        if abs(ref_rate) * self.dt > self.boundary:  # a step, not a slope: no feed-forward
+            ref_rate = 0.0
+        self._last_ref = ref
+        error = ref - x[0]
+        if self.selector.update(error):
+            self.integral = 0.0
+        s = error - self.lag * x[1] + self.lam * self.integral
+        slope = max(branch_curve(self.params, self.selector.branch).slope(x[2]), self.min_slope)
+        sat = min(max(s / self.boundary, -1.0), 1.0)
+        wanted = ref_rate + self.lam * error + self.eta * sat  # d/dt(θ + lag ω), rad/s
+        u = holding_voltage(x[2], self.params) ** 2 + self._gain * wanted / slope
+        if abs(error) < self.boundary and not ((u >= self.u_max and error > 0) or (u <= 0 and error < 0)):
+            self.integral += self.dt * error
+        return voltage_action(math.sqrt(min(max(u, 0.0), self.u_max)))
