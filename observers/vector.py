@@ -23,7 +23,15 @@ from gymnasium.vector.utils import batch_space
 
 from observers import core
 from observers.estimators import Estimator
-from observers.wrapper import _TO_OBS, OBS_HIGH, OBS_LOW, OBSERVER_KEYWORDS, EstimatedStateWrapper
+from observers.wrapper import (
+    _HIGH,
+    _LOW,
+    _TO_OBS,
+    OBS_HIGH,
+    OBS_LOW,
+    OBSERVER_KEYWORDS,
+    EstimatedStateWrapper,
+)
 from sma_gym.env import SMAArmEnv
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
@@ -40,29 +48,34 @@ ESTIMATED_INFO_KEYS = (
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True)
-def _filter_step_one(i, x, P, mem, y, V, active, cfg, p, est, std, events):
+def _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events):
     if active[i]:
-        events[i] = core.filter_step(x[i], P[i], mem[i], y[i], V[i], cfg, p)
-        core.write_estimate(x[i], P[i], mem[i], est[i], std[i])
+        ev, o, e, s = core.step_and_observe(x[i], P[i], mem[i], y[i], V[i], ref[i], cfg, p, low, high)
+        events[i] = ev
+        obs[i] = o
+        est[i] = e
+        std[i] = s
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-def filter_step_batch(x, P, mem, y, V, active, cfg, p, est, std, events):
-    """:func:`observers.core.filter_step` for every filter with ``active[i]``, over the cores.
+def filter_step_batch(x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events):
+    """:func:`observers.core.step_and_observe` (the wrapper's compiled step: filter step, then
+    the estimated-state observation) for every filter with ``active[i]``, over the cores.
 
     Shapes: x (N, n), P (N, n, n), mem (N, N_MEM) in the filter's internal units; y (N,) rad,
-    V (N,) volts, active (N,) bool; cfg and p shared by all filters; SI estimates into est (N, 5)
-    and std (N, 4); event codes into events (N,) int64.
+    V (N,) volts, ref (N,) rad, active (N,) bool; cfg, p, low, high shared by all filters;
+    float32 observations into obs (N, 6), SI estimates into est (N, 5) and std (N, 4), event
+    codes into events (N,) int64.
     """
     for i in numba.prange(x.shape[0]):
-        _filter_step_one(i, x, P, mem, y, V, active, cfg, p, est, std, events)
+        _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events)
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True)
-def filter_step_batch_serial(x, P, mem, y, V, active, cfg, p, est, std, events):
+def filter_step_batch_serial(x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events):
     """:func:`filter_step_batch` on one core (small batches)."""
     for i in range(x.shape[0]):
-        _filter_step_one(i, x, P, mem, y, V, active, cfg, p, est, std, events)
+        _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events)
 
 
 class BatchedObserver:
@@ -70,6 +83,8 @@ class BatchedObserver:
 
     Built from a scalar :class:`~observers.estimators.Estimator` (its compiled configuration
     and its initial guess are shared by all filters): ``BatchedObserver(EKFUI(params), 4096)``.
+    Besides the estimates it keeps each filter's observation of `SMAArmEstimated-v0`
+    (:attr:`observation`), built as :class:`~observers.wrapper.EstimatedStateWrapper` does.
     """
 
     def __init__(self, estimator: Estimator, num_filters: int) -> None:
@@ -83,6 +98,7 @@ class BatchedObserver:
         self._x = np.zeros((n, m))
         self._P = np.zeros((n, m, m))
         self._mem = np.zeros((n, core.N_MEM))
+        self._obs = np.zeros((n, 6), dtype=np.float32)
         self._est = np.zeros((n, 5))
         self._std = np.zeros((n, 4))
         self.events = np.zeros(n, dtype=np.int64)
@@ -95,27 +111,52 @@ class BatchedObserver:
         ``(x, P, estimate, estimate_std)``; raises its ValueError for a bad ``x0``."""
         e = self.estimator
         e.reset(x0=x0)
-        return e._x.copy(), e._P.copy(), e._est.copy(), e._std.copy()
+        est, std = core.estimate_arrays(e._x, e._P, e._mem)
+        return e._x.copy(), e._P.copy(), est, std
 
-    def reset(self, rows: np.ndarray | Sequence[int], start: tuple[np.ndarray, ...] | None = None) -> None:
+    def reset(
+        self,
+        rows: np.ndarray | Sequence[int],
+        references: np.ndarray | Sequence[float] | None = None,
+        start: tuple[np.ndarray, ...] | None = None,
+    ) -> None:
         """Restart the filters ``rows`` at ``start`` (from :meth:`initial_state`; default the
-        estimator's own initial guess), with d̂ = 0."""
+        estimator's own initial guess) with d̂ = 0; ``references`` (rad, one per row) complete
+        their observations, as the wrapper's reset builds them (default 0)."""
         x, P, est, std = self.default_start if start is None else start
         self._x[rows], self._P[rows], self._mem[rows] = x, P, 0.0
         self._est[rows], self._std[rows], self.events[rows] = est, std, core.EVENT_NONE
+        n_rows = len(np.arange(self.num_filters)[rows])
+        ref = (
+            np.zeros((n_rows, 1)) if references is None else np.asarray(references, np.float64).reshape(-1, 1)
+        )
+        full = np.concatenate([np.broadcast_to(est * _TO_OBS, (len(ref), 5)), ref], axis=1)
+        self._obs[rows] = np.clip(full.astype(np.float32), OBS_LOW, OBS_HIGH)
 
-    def advance(self, voltages: np.ndarray, measurements: np.ndarray, active: np.ndarray | None = None):
+    def advance(
+        self,
+        voltages: np.ndarray,
+        measurements: np.ndarray,
+        references: np.ndarray | None = None,
+        active: np.ndarray | None = None,
+    ) -> np.ndarray:
         """One control interval of every filter of ``active`` (default all): ``voltages`` (N,) V
-        applied over it, ``measurements`` (N,) rad at its end. Returns the event codes (N,)."""
+        applied over it, ``measurements`` (N,) rad at its end, ``references`` (N,) rad for the
+        observations (default 0). Returns the event codes (N,)."""
         n = self.num_filters
         V = np.ascontiguousarray(voltages, dtype=np.float64)
         y = np.ascontiguousarray(measurements, dtype=np.float64)
-        if V.shape != (n,) or y.shape != (n,):
-            raise ValueError(f"voltages and measurements must have shape ({n},), got {V.shape}, {y.shape}")
+        ref = np.zeros(n) if references is None else np.ascontiguousarray(references, dtype=np.float64)
+        if V.shape != (n,) or y.shape != (n,) or ref.shape != (n,):
+            raise ValueError(
+                f"voltages, measurements and references must have shape ({n},), got {V.shape}, {y.shape}, "
+                f"{ref.shape}"
+            )
         active = np.ones(n, dtype=np.bool_) if active is None else active
         self._kernel(
-            self._x, self._P, self._mem, y, V, active, self._cfg, self._p, self._est, self._std, self.events
-        )
+            self._x, self._P, self._mem, y, V, ref, active, self._cfg, self._p, _LOW, _HIGH,
+            self._obs, self._est, self._std, self.events,
+        )  # fmt: skip
         bad = np.flatnonzero(active & (self.events == core.EVENT_BAD_INPUT))
         if bad.size:
             i = int(bad[0])
@@ -134,6 +175,11 @@ class BatchedObserver:
     def estimate_std(self) -> np.ndarray:
         """√diag P of every filter, (N, 4) SI (a copy)."""
         return self._std.copy()
+
+    @property
+    def observation(self) -> np.ndarray:
+        """The `SMAArmEstimated-v0` observations, (N, 6) float32 (a copy)."""
+        return self._obs.copy()
 
 
 class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
@@ -176,25 +222,21 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
 
     def _reset_arm(self, i: int, options: dict[str, Any]) -> None:
         super()._reset_arm(i, options)
-        self.observer.reset([i], self._start)
+        self.observer.reset([i], self._plant_observations(np.array([i]))[:, 1], self._start)
 
     def _after_advance(self, stepped: np.ndarray) -> None:
-        plant = SMAArmVectorEnv._observations(self)
-        self.observer.advance(self._voltage, plant[:, 0].astype(np.float64), stepped)
+        plant = self._plant_observations()
+        self.observer.advance(self._voltage, plant[:, 0], plant[:, 1], stepped)
 
     def _observations(self) -> np.ndarray:
-        plant = SMAArmVectorEnv._observations(self)
-        obs = np.empty((self.num_envs, 6), dtype=np.float32)
-        obs[:, :5] = self.observer._est * _TO_OBS
-        obs[:, 5] = plant[:, 1]
-        return np.clip(obs, OBS_LOW, OBS_HIGH, out=obs)
+        return self.observer.observation
 
     def _infos(self) -> dict[str, Any]:
         info = super()._infos()
         events = self.observer.events
         info["estimate"] = self.observer.estimate
         info["estimate_std"] = self.observer.estimate_std
-        info["measured_angle"] = SMAArmVectorEnv._observations(self)[:, 0].astype(np.float64)
+        info["measured_angle"] = self._plant_observations()[:, 0].astype(np.float64)
         info["observer_gated"] = events == core.EVENT_GATED
         info["observer_reset"] = events == core.EVENT_REINIT
         for key in ESTIMATED_INFO_KEYS[len(INFO_KEYS) :]:

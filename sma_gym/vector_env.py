@@ -274,18 +274,21 @@ class SMAArmVectorEnv(VectorEnv):
         for i in np.flatnonzero(stepped & (self._k % NOISE_CHUNK == 0)):
             self._noise[i] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
 
-    def _current_reference(self) -> np.ndarray:
-        k = np.minimum(self._k, self.max_steps)
-        return self._ref_values[np.arange(self.num_envs), k]
+    def _current_reference(self, rows: np.ndarray | None = None) -> np.ndarray:
+        rows = np.arange(self.num_envs) if rows is None else rows
+        return self._ref_values[rows, np.minimum(self._k[rows], self.max_steps)]
+
+    def _plant_observations(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """The scalar env's observation [θ_measured, θ_ref] (float32) of the arms ``rows`` (all)."""
+        rows = np.arange(self.num_envs) if rows is None else rows
+        obs = np.empty((len(rows), 2), dtype=np.float32)
+        noise = self._noise[rows, self._k[rows] % NOISE_CHUNK]
+        obs[:, 0] = self._x[rows, 0] + self.settings.measurement_noise_std * noise
+        obs[:, 1] = self._current_reference(rows)
+        return np.clip(obs, -np.pi, np.pi)
 
     def _observations(self) -> np.ndarray:
-        rows = np.arange(self.num_envs)
-        obs = np.empty((self.num_envs, 2), dtype=np.float32)
-        obs[:, 0] = (
-            self._x[:, 0] + self.settings.measurement_noise_std * self._noise[rows, self._k % NOISE_CHUNK]
-        )
-        obs[:, 1] = self._current_reference()
-        return np.clip(obs, -np.pi, np.pi)
+        return self._plant_observations()
 
     def _infos(self) -> dict[str, Any]:
         info = {

@@ -238,7 +238,7 @@ def test_batched_observer_equals_scalar_estimators(name):
         V = rng.uniform(0.0, 5.0, n)
         y = -0.35 + 0.002 * k * rng.uniform(0.5, 1.5, n)
         active = rng.uniform(size=n) < 0.9
-        batched.advance(V, y, active)
+        batched.advance(V, y, active=active)
         for i in np.flatnonzero(active):
             scalars[i].advance(V[i], y[i])
         if k == 60:
