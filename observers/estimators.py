@@ -268,6 +268,10 @@ class Estimator:
         """√diag P (4, SI; a new array)."""
         return core.estimate_arrays(self._x, self._P, self._mem)[1]
 
+    # kept for observers.vector, which reads these after reset()
+    _est = estimate
+    _std = estimate_std
+
     @property
     def gated(self) -> bool:
         """The last innovation was outside the gate and not used."""
