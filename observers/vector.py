@@ -220,9 +220,8 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
         finally:
             self._start = None
 
-    def _reset_arm(self, i: int, options: dict[str, Any]) -> None:
-        super()._reset_arm(i, options)
-        self.observer.reset([i], self._plant_observations(np.array([i]))[:, 1], self._start)
+    def _after_resets(self, rows: np.ndarray) -> None:
+        self.observer.reset(rows, self._plant_observations(rows)[:, 1], self._start)
 
     def _after_advance(self, stepped: np.ndarray) -> None:
         plant = self._plant_observations()

@@ -171,6 +171,7 @@ class SMAArmVectorEnv(VectorEnv):
             if seeds[i] is not None:
                 self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
             self._reset_arm(int(i), options)
+        self._after_resets(rows)
         obs = self._observations()
         info = self._infos()
         if mask is not None:
@@ -231,8 +232,11 @@ class SMAArmVectorEnv(VectorEnv):
         final = None
         if mode == AutoresetMode.SAME_STEP and ended.any():
             final = ended, self._observations(), self._infos()
-        for i in np.flatnonzero(restart | (ended if mode == AutoresetMode.SAME_STEP else False)):
+        rows = np.flatnonzero(restart | (ended if mode == AutoresetMode.SAME_STEP else False))
+        for i in rows:
             self._reset_arm(int(i), {})
+        if rows.size:
+            self._after_resets(rows)
         self._ended = ended if mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, bool)
         reward[restart] = 0.0
         obs = self._observations()
@@ -250,6 +254,9 @@ class SMAArmVectorEnv(VectorEnv):
         return obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------------------------
+    def _after_resets(self, rows: np.ndarray) -> None:
+        """Hook for subclasses: the arms ``rows`` have just started a new episode."""
+
     def _after_advance(self, stepped: np.ndarray) -> None:
         """Hook for subclasses: the arms of ``stepped`` have just moved one period (before any
         autoreset of this step); ``_observations()`` / ``_infos()`` describe the new state."""
