@@ -145,7 +145,9 @@ def _rates(x: np.ndarray, u: float, op: OperatingPoint, core: np.ndarray) -> np.
     return np.array(r[:4])
 
 
-def linearise(params: SMAArmParams, op: OperatingPoint, rel_step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def linearise(
+    params: SMAArmParams, op: OperatingPoint, rel_step: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time (A (4×4), B (4×1)) of ẋ = f(x, u) at ``op`` with the branch active.
 
     The transformation branch is active only while it moves in its own direction, and a rest

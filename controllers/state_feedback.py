@@ -185,7 +185,11 @@ class LQR(ScheduledStateFeedback):
         Qm = np.diag(DEFAULT_Q) if Q is None else np.asarray(Q, dtype=np.float64)
         if Qm.shape == (N_DESIGN,):
             Qm = np.diag(Qm)
-        if Qm.shape != (N_DESIGN, N_DESIGN) or not np.isfinite(Qm).all() or np.linalg.eigvalsh((Qm + Qm.T) / 2).min() < 0:
+        if (
+            Qm.shape != (N_DESIGN, N_DESIGN)
+            or not np.isfinite(Qm).all()
+            or np.linalg.eigvalsh((Qm + Qm.T) / 2).min() < 0
+        ):
             raise ValueError(f"Q must be 4 non-negative weights or a 5×5 PSD matrix, got {Q!r}")
         Rm = DEFAULT_R if R is None else R
         if not (isinstance(Rm, (int, float)) and math.isfinite(Rm) and Rm > 0):

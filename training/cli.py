@@ -13,6 +13,7 @@ from importlib import import_module
 # subcommand -> module that implements it
 COMMANDS = {
     "demo": "training.demo",
+    "benchmark": "training.benchmark",
     "train": "training.train",
     "evaluate": "training.evaluate",
     "reproduce": "training.reproduce",

@@ -1,0 +1,70 @@
+"""The benchmark runner: metrics on known signals, parallel = serial, outputs, CLI."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from training.benchmark import Job, run_benchmark, write_outputs
+from training.metrics import step_response
+from training.scenarios import make_scenario, scenario_names
+
+
+def test_step_response_on_a_known_signal():
+    t = np.arange(0, 10, 0.01)
+    target, initial = 1.0, 0.0
+    theta = np.radians(np.where(t < 2.0, t / 2.0 * 10.0, 10.0))  # ramp to 10° at 2 s, held
+    theta = np.where(t < 2.0, theta, np.radians(10.0))
+    overshoot, s05, s2, steady = step_response(t, theta, 0.0, 10.0, math.radians(10.0), initial)
+    assert overshoot == pytest.approx(0.0, abs=1e-9)
+    assert s05 == pytest.approx(1.9, abs=0.011)
+    assert s2 == pytest.approx(1.96, abs=0.011)
+    assert steady == pytest.approx(0.0, abs=1e-9)
+    bump = np.radians(10.0 + np.where((t > 3) & (t < 4), 1.0, 0.0))
+    overshoot, s05, *_ = step_response(t, bump, 0.0, 10.0, math.radians(10.0), initial)
+    assert overshoot == pytest.approx(1.0)
+    assert s05 == pytest.approx(4.0, abs=0.011)
+    assert target  # the step goes up
+
+
+def test_scenarios_are_seeded_and_reachable():
+    from sma_gym.params import SMAArmParams
+    from sma_gym.statics import reachable_range
+
+    low, high = reachable_range(SMAArmParams(), 0.05)
+    for name in scenario_names():
+        a, b = make_scenario(name, seed=3), make_scenario(name, seed=3)
+        assert np.array_equal(a.reference.levels, b.reference.levels) and a.plant == b.plant
+        assert low - 1e-9 <= a.reference.levels.min() and a.reference.levels.max() <= high + 1e-9
+    assert set(make_scenario("mismatch").plant) and make_scenario("noisy").noise_std == pytest.approx(5e-3)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        make_scenario("nope")
+
+
+def test_benchmark_end_to_end_parallel_equals_serial(tmp_path):
+    jobs = [Job(c, s, 0, 0.2) for s in ("step-up", "staircase") for c in ("lqr", "pid")]
+    parallel = run_benchmark(jobs, workers=2, progress=lambda line: None)
+    serial = run_benchmark(jobs[:2], workers=1, progress=lambda line: None)
+    for (j1, m1, t1), (j2, m2, t2) in zip(parallel[:2], serial, strict=True):
+        assert j1 == j2
+        assert np.array_equal(t1["theta"], t2["theta"]) and np.array_equal(t1["voltage"], t2["voltage"])
+        assert {k: v for k, v in m1.items() if k != "wall_s"} == {
+            k: v for k, v in m2.items() if k != "wall_s"
+        }
+    for _, m, traj in parallel:
+        assert np.isfinite(traj["theta"]).all() and m["time_over_T_max_s"] == 0.0
+        assert m["rmse_deg"] > 0 and "observer_rmse_theta_deg" in m
+    md = write_outputs(parallel, tmp_path, plots=True)
+    assert "| step-up | lqr |" in md
+    for name in ("results.md", "results.csv", "results.json", "step-up.png", "staircase.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert not list(tmp_path.glob(".*"))  # no temporary files left
+
+
+def test_cli_has_benchmark():
+    from training.cli import build_parser
+
+    args = build_parser().parse_args(["benchmark", "--scenario", "step-up", "--controller", "pid"])
+    assert args.scenario == "step-up" and args.jobs == 2

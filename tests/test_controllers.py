@@ -1,0 +1,156 @@
+"""Classic controllers: stability and gains of the scheduled designs, closed-loop step figures."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import controllers
+from controllers.base import read_estimate
+from controllers.model import branch_curve, linearise, operating_point, reduce_stress
+from controllers.state_feedback import DEFAULT_POLES, DEFAULT_Q, DEFAULT_R
+from sma_gym.env import SMAArmEnv
+from sma_gym.params import SMAArmParams
+
+
+@pytest.fixture(scope="module")
+def env():
+    return SMAArmEnv(task="hold", episode_seconds=10.0)
+
+
+@pytest.fixture(scope="module")
+def lqr(env):
+    return controllers.LQR.from_env(env)
+
+
+@pytest.fixture(scope="module")
+def pole_placement(env):
+    return controllers.PolePlacement.from_env(env)
+
+
+def test_protocol(env, lqr, pole_placement):
+    for c in (lqr, pole_placement, controllers.SlidingMode.from_env(env), controllers.PID.from_env(env)):
+        assert isinstance(c, controllers.Controller)
+
+
+@pytest.mark.parametrize("name", ["lqr", "pole_placement"])
+def test_closed_loop_on_linearisation_is_stable(name, request):
+    c = request.getfixturevalue(name)
+    assert len(c.designs) == 18
+    for d in c.designs:
+        assert np.abs(d.eigenvalues).max() < 1.0, (d.branch, d.theta)
+        assert np.allclose(
+            np.sort_complex(np.linalg.eigvals(d.Phi - d.Gamma @ d.K)), np.sort_complex(d.eigenvalues)
+        )
+
+
+def test_gains_match_python_control(lqr, pole_placement):
+    import control
+
+    for d in lqr.designs[::4]:
+        K, _, _ = control.dlqr(d.Phi, d.Gamma, np.diag(DEFAULT_Q), np.array([[DEFAULT_R]]), method="scipy")
+        np.testing.assert_allclose(d.K, K, rtol=1e-9)
+    z = np.sort_complex(np.exp(np.array(DEFAULT_POLES) * 0.01))
+    for d in pole_placement.designs:
+        np.testing.assert_allclose(np.sort_complex(d.eigenvalues), z, rtol=1e-6, atol=1e-9)
+
+
+def test_reduced_linearisation_is_controllable_and_matches_the_plant():
+    p = SMAArmParams()
+    op = operating_point(p, 0.0, "heating")
+    A, B = linearise(p, op)
+    Ar, Br = reduce_stress(A, B)
+    ctrb = np.hstack([Br, Ar @ Br, Ar @ Ar @ Br])
+    assert np.linalg.matrix_rank(ctrb) == 3
+    # the branch slope dθ/dT of the quasi-static loop equals the reduced model's DC gain ratio
+    dc = -np.linalg.solve(Ar[:2, :2], Ar[:2, 2:3])[0, 0]
+    assert dc == pytest.approx(branch_curve(p, "heating").slope(op.temperature), rel=0.15)
+    assert 1.5 < math.degrees(dc) < 5.0  # ≈ 3° per °C inside the band (MODEL.md, issue design note)
+
+
+def _step_up(controller, env_id="sma_gym:SMAArm-v0", **kw):
+    env = gym.make(env_id, task="hold", episode_seconds=10.0, terminate_on_over_temperature=False, **kw)
+    p = env.unwrapped.params
+    ref = p.theta_cold + math.radians(20.0)
+    obs, info = env.reset(seed=0, options={"reference": ref})
+    controller.reset()
+    theta, temp, volts = [], [], []
+    for _ in range(env.unwrapped.max_steps):
+        a = controller.act(obs, info)
+        assert a.shape == (1,) and a.dtype == np.float32 and 0.0 <= a[0] <= p.V_max
+        obs, _, _, _, info = env.step(a)
+        theta.append(info["state"][0])
+        temp.append(info["state"][2])
+        volts.append(a[0])
+    err = np.degrees(np.array(theta) - ref)
+    outside = np.flatnonzero(np.abs(err) > 0.5)
+    settle = (outside[-1] + 1) * env.unwrapped.dt if outside.size else 0.0
+    return settle, err.max(), np.abs(err[-200:]).mean(), max(temp), p.T_max
+
+
+def test_lqr_step_up_full_state_figures(env):
+    c = controllers.LQR.from_env(env, state_key="state")
+    settle, overshoot, steady, peak_T, T_max = _step_up(c)
+    assert settle <= 4.0
+    assert overshoot <= 1.5
+    assert steady <= 0.2
+    assert peak_T < T_max
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="EKF-UI's T̂ falls 2-3 °C behind during the fast transformation: "
+    "LQR on the estimate overshoots by ≈ 6° (docs/controllers.md)",
+)
+def test_lqr_step_up_on_ekf_ui_figures(env):
+    c = controllers.LQR.from_env(env)
+    settle, overshoot, steady, peak_T, T_max = _step_up(c, "sma_gym:SMAArmEstimated-v0")
+    assert settle <= 4.0 and overshoot <= 1.5 and steady <= 0.2 and peak_T < T_max
+
+
+def test_sliding_mode_and_pid_step_up_bounded(env):
+    for c in (controllers.SlidingMode.from_env(env), controllers.PID.from_env(env)):
+        _, overshoot, steady, peak_T, T_max = _step_up(c, "sma_gym:SMAArmEstimated-v0")
+        assert peak_T < T_max
+        assert overshoot < 3.0 and steady < 3.0
+
+
+def test_pid_anti_windup_and_clamp():
+    pid = controllers.PID(kp=20.0, ki=3.0, kd=0.0, dt=0.01, v_max=5.0)
+    info = {"reference": 0.0}
+    for _ in range(100):  # far above the reference: the output sits at 0 V, no wind-down
+        v = pid.act(np.array([0.3, 0.0]), info)
+        assert v[0] == 0.0
+    assert pid.integral == 0.0
+    for _ in range(100):  # far below: 5 V, no wind-up
+        assert pid.act(np.array([-0.5, 0.0]), info)[0] == pytest.approx(5.0)
+    assert pid.integral == 0.0
+    pid.act(np.array([-0.01, 0.0]), info)
+    assert pid.integral > 0.0
+
+
+def test_state_feedback_never_winds_up_at_zero_volts(lqr):
+    lqr.reset()
+    est = np.array([0.1, 0.0, 90.0, 150e6, 0.0])
+    for _ in range(50):  # above the reference, inside the switch band: V = 0 and the integrator holds
+        v = lqr.act(np.zeros(6), {"estimate": est, "reference": 0.1 - math.radians(1.0)})
+        assert v[0] == 0.0
+    assert lqr.integral == 0.0
+
+
+def test_bad_arguments(env):
+    with pytest.raises(ValueError, match="Q must be"):
+        controllers.LQR.from_env(env, Q=[1.0, 2.0])
+    with pytest.raises(ValueError, match="R must be"):
+        controllers.LQR.from_env(env, R=-1.0)
+    with pytest.raises(ValueError, match="poles must be"):
+        controllers.PolePlacement.from_env(env, poles=(-1.0, -2.0, 3.0, -4.0))
+    with pytest.raises(ValueError, match="kp must be"):
+        controllers.PID(kp=-1.0, ki=0.0, kd=0.0, dt=0.01)
+    with pytest.raises(ValueError, match="no 'estimate' entry"):
+        read_estimate({"state": np.zeros(5)}, "estimate")
+    with pytest.raises(ValueError, match="branch must be"):
+        operating_point(SMAArmParams(), 0.0, "sideways")

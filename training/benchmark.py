@@ -1,0 +1,391 @@
+"""``sma-gym benchmark``: every controller on the standard seeded scenarios.
+
+`run_episode` drives one controller through one `Scenario` and returns its metrics and
+trajectory; `run_benchmark` runs the (controller × scenario) grid on a process pool (each job
+builds its own env and controller, so the results equal a serial run bit for bit) and
+`write_outputs` writes the Markdown and CSV tables, a JSON of every metric and, per scenario, a
+plot of the controllers' angles, voltages and temperatures, each file atomically.
+
+The classic controllers run on ``SMAArmEstimated-v0`` (EKF-UI on the nominal model, the plant
+possibly off it); saved RL policies under ``training/policies/<name>/`` run on the env their
+``policy.json`` names, with the scenario's reference, plant and noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "run every controller (and saved RL policy) on the standard scenarios; write tables and plots"
+
+CLASSIC = ("lqr", "pole-placement", "sliding-mode", "pid")
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+RL_PREFIX = "rl-"
+WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One benchmark run: controller name, scenario name, seed, time scale of the scenario."""
+
+    controller: str
+    scenario: str
+    seed: int = 0
+    scale: float = 1.0
+
+
+def nominal_params():
+    from sma_gym.params import SMAArmParams
+
+    return SMAArmParams()
+
+
+def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
+    """The env of a scenario: its plant, noise and length, the observer on the nominal model."""
+    import gymnasium as gym
+
+    import sma_gym  # noqa: F401 - registers the ids
+
+    params = nominal_params()
+    kw = {
+        "task": "hold",
+        "episode_seconds": scenario.seconds,
+        "params": params.replace(**scenario.plant),
+        "measurement_noise_std": scenario.noise_std,
+        "terminate_on_over_temperature": False,
+    }
+    if "Estimated" in env_id:
+        kw["observer_params"] = params
+    kw.update(kwargs)
+    return gym.make(env_id, **kw)
+
+
+def policy_folders(root: Path = POLICY_DIR) -> dict[str, Path]:
+    """``{"rl-<name>": folder}`` of every saved policy (a folder with policy.json) under ``root``."""
+    if not root.is_dir():
+        return {}
+    return {RL_PREFIX + p.parent.name: p.parent for p in sorted(root.glob("*/policy.json"))}
+
+
+def rl_available() -> str | None:
+    """None when SB3 and torch import, else the reason why not."""
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError as exc:
+        return f"stable-baselines3/torch not importable ({exc})"
+    return None
+
+
+def build_controller(name: str, scenario):
+    """(controller, env) for a job: the controller designed on the nominal model."""
+    import controllers
+    from sma_gym.env import SMAArmEnv
+
+    if name.startswith(RL_PREFIX):
+        folder = policy_folders().get(name)
+        if folder is None:
+            raise ValueError(f"no saved policy {name!r} under {POLICY_DIR}")
+        import torch
+
+        torch.set_num_threads(1)
+        policy = controllers.PolicyController.load(folder)
+        overrides = {
+            "task": "hold",
+            "episode_seconds": scenario.seconds,
+            "params": nominal_params().replace(**scenario.plant),
+            "measurement_noise_std": scenario.noise_std,
+            "terminate_on_over_temperature": False,
+        }
+        if "Estimated" in policy.env_id:
+            overrides["observer_params"] = nominal_params()
+        return policy, policy.make_env(**overrides)
+    nominal = SMAArmEnv(params=nominal_params())
+    builders = {
+        "lqr": lambda: controllers.LQR.from_env(nominal),
+        "pole-placement": lambda: controllers.PolePlacement.from_env(nominal),
+        "sliding-mode": lambda: controllers.SlidingMode.from_env(nominal),
+        "pid": lambda: controllers.PID.from_env(nominal),
+    }
+    if name not in builders:
+        raise ValueError(f"unknown controller {name!r}; expected one of {CLASSIC} or {RL_PREFIX}<policy>")
+    return builders[name](), make_env(scenario)
+
+
+def run_episode(controller, scenario, env=None, seed: int = 0):
+    """Run ``controller`` through ``scenario`` once; returns (metrics dict, `Trajectory`)."""
+    import numpy as np
+
+    from training.metrics import Trajectory, episode_metrics
+
+    env = make_env(scenario) if env is None else env
+    obs, info = env.reset(seed=seed, options={"reference": scenario.reference})
+    controller.reset(seed=seed)
+    rows, est = [], []
+    done = False
+    while not done:
+        action = controller.act(obs, info)
+        obs, _, terminated, truncated, info = env.step(action)
+        s = info["state"]
+        rows.append((info["time"], s[0], info["reference"], info["voltage"], s[2], s[3]))
+        if "estimate" in info:
+            e = info["estimate"]
+            est.append((e[0], e[2], e[3]))
+        done = terminated or truncated
+    a = np.array(rows)
+    e = np.array(est) if len(est) == len(rows) else None
+    traj = Trajectory(
+        *(a[:, j] for j in range(6)),
+        theta_hat=None if e is None else e[:, 0],
+        T_hat=None if e is None else e[:, 1],
+        sigma_hat=None if e is None else e[:, 2],
+    )
+    if not np.isfinite(a).all():
+        raise RuntimeError(f"non-finite trajectory in scenario {scenario.name!r}")
+    p = env.unwrapped.episode_params
+    metrics = episode_metrics(traj, scenario.steps, p.resistance, p.T_max, p.sigma_max, env.unwrapped.dt)
+    metrics["status"] = status(metrics)
+    return metrics, traj
+
+
+def status(m: dict) -> str:
+    """ "ok" or what went wrong: over T_max, unbounded, a step that never settled to 0.5°."""
+    problems = []
+    if m["time_over_T_max_s"] > 0:
+        problems.append("over T_max")
+    if m["max_abs_error_deg"] > WORST_BOUNDED_DEG:
+        problems.append("unbounded")
+    if math.isinf(m.get("settle_05_s", 0.0)):
+        problems.append("not settled")
+    return ", ".join(problems) or "ok"
+
+
+def _run_job(job: Job):
+    from training.scenarios import make_scenario
+
+    scenario = make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
+    controller, env = build_controller(job.controller, scenario)
+    t0 = time.perf_counter()
+    metrics, traj = run_episode(controller, scenario, env, seed=job.seed)
+    metrics["wall_s"] = time.perf_counter() - t0
+    env.close()
+    return job, metrics, traj.as_dict()
+
+
+def run_benchmark(jobs, workers: int = 2, progress=print):
+    """Run ``jobs`` (a list of `Job`) on ``workers`` processes (1: in this process).
+
+    Returns ``[(job, metrics, trajectory dict)]`` in the order of ``jobs``; ``progress`` gets one
+    line per finished job.
+    """
+    jobs = list(jobs)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    results = [None] * len(jobs)
+    done = 0
+
+    def report(i, res):
+        nonlocal done
+        done += 1
+        results[i] = res
+        m = res[1]
+        progress(
+            f"[{done}/{len(jobs)}] {res[0].controller:>15} on {res[0].scenario:<16} "
+            f"RMSE {m['rmse_deg']:6.2f}°  peak T {m['peak_T_C']:6.1f} °C  {m['status']}  "
+            f"({m['wall_s']:.1f} s)"
+        )
+
+    if workers == 1:
+        for i, job in enumerate(jobs):
+            report(i, _run_job(job))
+    else:
+        import multiprocessing
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_run_job, job): i for i, job in enumerate(jobs)}
+            from concurrent.futures import as_completed
+
+            for fut in as_completed(futures):
+                report(futures[fut], fut.result())
+    return results
+
+
+# ---------------------------------------------------------------------------------------------
+def _fmt(value, fmt: str) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float) and math.isinf(value):
+        return "never"
+    return fmt.format(value)
+
+
+def results_table(results) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of the results table, one row per (scenario, controller)."""
+    from training.metrics import METRIC_COLUMNS
+
+    header = ["scenario", "controller", *(title for _, title, _ in METRIC_COLUMNS), "status"]
+    rows = []
+    for job, m, _ in sorted(results, key=lambda r: (_order(r[0].scenario), r[0].controller)):
+        rows.append(
+            [job.scenario, job.controller, *(_fmt(m.get(k), f) for k, _, f in METRIC_COLUMNS), m["status"]]
+        )
+    return header, rows
+
+
+def _order(scenario: str) -> int:
+    from training.scenarios import scenario_names
+
+    names = scenario_names()
+    return names.index(scenario) if scenario in names else len(names)
+
+
+def markdown(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def atomic_write(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def plot_scenario(scenario_name: str, entries, path: Path) -> None:
+    """Overlay the controllers' θ (with θ_ref), V and T on one scenario; written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    for i, (name, traj) in enumerate(entries):
+        t = traj["time"]
+        if i == 0:
+            axes[0].plot(t, np.degrees(traj["reference"]), "k--", lw=1.2, label="θ_ref")
+        axes[0].plot(t, np.degrees(traj["theta"]), lw=1.0, label=name)
+        axes[1].plot(t, traj["voltage"], lw=0.8, label=name)
+        axes[2].plot(t, traj["T"], lw=1.0, label=name)
+    axes[0].set_ylabel("θ (°)")
+    axes[1].set_ylabel("V (V)")
+    axes[2].set_ylabel("T (°C)")
+    axes[2].set_xlabel("t (s)")
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title(f"sma-gym benchmark: {scenario_name}")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write(path, buf.getvalue())
+
+
+def write_outputs(results, out: Path, plots: bool = True, machine: str = "", command: str = "") -> str:
+    """Write results.md, results.csv, results.json and <scenario>.png to ``out``; returns the Markdown."""
+    header, rows = results_table(results)
+    md = markdown(header, rows)
+    note = f"Command: `{command}`  \nMachine: {machine}\n\n" if command or machine else ""
+    atomic_write(out / "results.md", note + md)
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(header)
+    writer.writerows(rows)
+    atomic_write(out / "results.csv", buf.getvalue())
+    payload = [
+        {"controller": j.controller, "scenario": j.scenario, "seed": j.seed, "scale": j.scale, "metrics": m}
+        for j, m, _ in results
+    ]
+    atomic_write(out / "results.json", json.dumps(payload, indent=1, default=_json_default))
+    if plots:
+        by_scenario: dict[str, list] = {}
+        for j, _, traj in results:
+            by_scenario.setdefault(j.scenario, []).append((j.controller, traj))
+        for name, entries in by_scenario.items():
+            plot_scenario(name, entries, out / f"{name}.png")
+    return md
+
+
+def _json_default(x):
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    return float(x)
+
+
+def machine_description() -> str:
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+# ---------------------------------------------------------------------------------------------
+def _names(value: str | None, known: list[str], what: str) -> list[str]:
+    if value is None:
+        return known
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"unknown {what} {unknown}; expected some of {known}")
+    return names
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", help="comma-separated scenarios (default: the whole suite)")
+    parser.add_argument("--controller", help="comma-separated controllers (default: all, RL policies too)")
+    parser.add_argument("--out", type=Path, default=Path("results/benchmark"), help="output folder")
+    parser.add_argument("--seed", type=int, default=0, help="scenario and noise seed (default 0)")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--scale", type=float, default=1.0, help="shorten every scenario by this factor")
+    parser.add_argument("--no-plots", action="store_true", help="skip the per-scenario plots")
+    parser.add_argument("--no-rl", action="store_true", help="skip saved RL policies")
+
+
+def run(args: argparse.Namespace) -> int:
+    from training.scenarios import scenario_names
+
+    known = list(CLASSIC)
+    if not args.no_rl:
+        policies = policy_folders()
+        reason = rl_available() if policies else None
+        if not policies:
+            print(f"note: no saved RL policies under {POLICY_DIR}; benchmarking the classic controllers")
+        elif reason:
+            print(f"note: skipping {len(policies)} RL policies: {reason}")
+        else:
+            known += list(policies)
+    controllers_ = _names(args.controller, known, "controller(s)")
+    scenarios = _names(args.scenario, scenario_names(), "scenario(s)")
+    jobs = [Job(c, s, args.seed, args.scale) for s in scenarios for c in controllers_]
+    print(
+        f"sma-gym benchmark: {len(controllers_)} controllers × {len(scenarios)} scenarios, "
+        f"{args.jobs} processes"
+    )
+    t0 = time.perf_counter()
+    results = run_benchmark(jobs, workers=args.jobs)
+    command = "sma-gym benchmark " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else "sma-gym benchmark"
+    md = write_outputs(
+        results, args.out, plots=not args.no_plots, machine=machine_description(), command=command
+    )
+    print()
+    print(md)
+    print(f"{len(jobs)} runs in {time.perf_counter() - t0:.1f} s; tables and plots in {args.out}/")
+    return 0

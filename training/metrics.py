@@ -1,0 +1,132 @@
+"""Metrics of one benchmark episode, from its trajectory (all arrays per control step)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["METRIC_COLUMNS", "Trajectory", "episode_metrics", "step_response"]
+
+SETTLE_BAND_DEG = 0.5
+SETTLE_FRACTION = 0.02
+STEADY_SECONDS = 2.0  # the steady-state error is the mean |e| over the last 2 s of each step
+
+# (key, column title, format) of the results table
+METRIC_COLUMNS = (
+    ("rmse_deg", "RMSE °", "{:.2f}"),
+    ("iae_deg_s", "IAE °·s", "{:.1f}"),
+    ("overshoot_deg", "overshoot °", "{:.2f}"),
+    ("settle_05_s", "settle 0.5° s", "{:.2f}"),
+    ("settle_2pct_s", "settle 2 % s", "{:.2f}"),
+    ("steady_error_deg", "ss error °", "{:.2f}"),
+    ("energy_J", "energy J", "{:.0f}"),
+    ("peak_T_C", "peak T °C", "{:.1f}"),
+    ("time_over_T_max_s", "t>T_max s", "{:.2f}"),
+    ("time_over_sigma_max_s", "t>σ_max s", "{:.2f}"),
+    ("observer_rmse_theta_deg", "obs θ RMSE °", "{:.3f}"),
+    ("observer_rmse_T_C", "obs T RMSE °C", "{:.2f}"),
+)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One episode, per control step k = 1..n: time (s), theta, reference (rad), voltage (V),
+    T (°C), sigma (Pa), and the estimate ``theta_hat`` (rad), ``T_hat`` (°C), ``sigma_hat`` (Pa)
+    (NaN-free; None without an observer)."""
+
+    time: np.ndarray
+    theta: np.ndarray
+    reference: np.ndarray
+    voltage: np.ndarray
+    T: np.ndarray
+    sigma: np.ndarray
+    theta_hat: np.ndarray | None = None
+    T_hat: np.ndarray | None = None
+    sigma_hat: np.ndarray | None = None
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        out = {k: getattr(self, k) for k in ("time", "theta", "reference", "voltage", "T", "sigma")}
+        for k in ("theta_hat", "T_hat", "sigma_hat"):
+            if getattr(self, k) is not None:
+                out[k] = getattr(self, k)
+        return out
+
+
+def step_response(t: np.ndarray, theta: np.ndarray, start: float, end: float, target: float, initial: float):
+    """(overshoot °, settle 0.5° s, settle 2 % s, steady error °) of one step of the reference.
+
+    Over start ≤ t < end; the step goes from ``initial`` (the angle at its start) to ``target``;
+    overshoot is how far the angle passed the target in the step's direction (≥ 0); a settling
+    time is the time from the start after which |e| stays inside the band, ``inf`` if it never
+    settles by the end of the step.
+    """
+    mask = (t >= start) & (t < end)
+    if mask.sum() < 2:
+        raise ValueError(f"step [{start}, {end}) s holds fewer than 2 samples")
+    tt, err = t[mask], np.degrees(theta[mask] - target)
+    direction = 1.0 if target >= initial else -1.0
+    overshoot = max(0.0, float((direction * err).max()))
+    step_size = abs(math.degrees(target - initial))
+
+    def settle(band: float) -> float:
+        outside = np.flatnonzero(np.abs(err) > band)
+        if outside.size == 0:
+            return 0.0
+        if outside[-1] == err.size - 1:
+            return math.inf
+        return float(tt[outside[-1] + 1] - start)
+
+    steady = float(np.abs(err[tt >= tt[-1] - STEADY_SECONDS]).mean())
+    return overshoot, settle(SETTLE_BAND_DEG), settle(max(SETTLE_FRACTION * step_size, 1e-9)), steady
+
+
+def episode_metrics(traj: Trajectory, steps, resistance: float, T_max: float, sigma_max: float, dt: float):
+    """The metrics dict of one episode (the keys of ``METRIC_COLUMNS`` plus per-step lists).
+
+    ``steps``: (start time s, level rad) of the reference's steps (empty: no step metrics);
+    ``resistance`` (Ω) of the plant for the energy ∫V²/R dt (J).
+    """
+    err = np.degrees(traj.theta - traj.reference)
+    out: dict[str, object] = {
+        "rmse_deg": float(np.sqrt(np.mean(err**2))),
+        "iae_deg_s": float(np.sum(np.abs(err)) * dt),
+        "energy_J": float(np.sum(traj.voltage**2) / resistance * dt),
+        "peak_T_C": float(traj.T.max()),
+        "time_over_T_max_s": float(np.count_nonzero(T_max < traj.T) * dt),
+        "time_over_sigma_max_s": float(np.count_nonzero(traj.sigma > sigma_max) * dt),
+        "max_abs_error_deg": float(np.abs(err).max()),
+    }
+    per_step = []
+    t_end = float(traj.time[-1]) + dt
+    for i, (start, level) in enumerate(steps):
+        end = steps[i + 1][0] if i + 1 < len(steps) else t_end
+        k0 = int(np.searchsorted(traj.time, start))
+        initial = float(traj.theta[max(k0 - 1, 0)])
+        if end - start < 2 * dt or k0 >= traj.time.size:
+            continue
+        per_step.append(step_response(traj.time, traj.theta, start, end, level, initial))
+    if per_step:
+        a = np.array(per_step)
+        out["overshoot_deg"] = float(a[:, 0].max())
+        out["settle_05_s"] = float(a[:, 1].max())
+        out["settle_2pct_s"] = float(a[:, 2].max())
+        out["steady_error_deg"] = float(a[:, 3].max())
+        out["per_step"] = [
+            dict(
+                zip(
+                    ("overshoot_deg", "settle_05_s", "settle_2pct_s", "steady_error_deg"),
+                    map(float, row),
+                    strict=True,
+                )
+            )
+            for row in per_step
+        ]
+    if traj.theta_hat is not None:
+        out["observer_rmse_theta_deg"] = float(
+            np.degrees(np.sqrt(np.mean((traj.theta_hat - traj.theta) ** 2)))
+        )
+        out["observer_rmse_T_C"] = float(np.sqrt(np.mean((traj.T_hat - traj.T) ** 2)))
+        out["observer_rmse_sigma_MPa"] = float(np.sqrt(np.mean((traj.sigma_hat - traj.sigma) ** 2)) / 1e6)
+    return out
