@@ -103,8 +103,8 @@ class SlidingModeTuning(KalmanTuning):
     ``rho`` (1/s, the bound on |d̂|) and ``epsilon`` (rad, the boundary layer). Keep ρ/ε below
     ≈ 100 /(s·rad) or d̂ chatters (MODEL.md §3)."""
 
-    rho: float = 1.5
-    epsilon: float = 0.05
+    rho: float = 2.0
+    epsilon: float = 0.06
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -116,7 +116,7 @@ class SlidingModeTuning(KalmanTuning):
 class AugmentedTuning(KalmanTuning):
     """:class:`KalmanTuning` of the 5-state augmented EKF ``[θ, ω, T, σ, ξ̇]``."""
 
-    Q: Sequence[float] = (1e-10, 1e-4, 1e-10, 1e8, 1e-4)
+    Q: Sequence[float] = (1e-10, 1e-3, 1e-10, 1e8, 1e-4)
     P0: Sequence[float] = (1e-4, 1e-4, 1.0, 1e14, 1e-2)
 
     N_STATES: ClassVar[int] = 5
@@ -292,7 +292,7 @@ class EKFUI(Estimator):
     Estimates ``[θ, ω, T, σ]`` from the angle alone with ξ̇ as the unknown input d through
     φ = [0, 0, 0, Ω Ts]ᵀ, d̂ = −ρ sat(e₁, ε) from the last innovation, held over the interval.
     Defaults (dt = 0.01 s): Q = diag(1e-10, 1e-3, 1e-10, 1e10), R = 1e-6, P0 = diag(1e-4, 1e-4,
-    1, 1e14), ρ = 1.5 s⁻¹, ε = 0.05 rad, 10 Euler sub-steps, gate 100 σ.
+    1, 1e14), ρ = 2 s⁻¹, ε = 0.06 rad, 10 Euler sub-steps, gate 100 σ.
     """
 
     TUNING = SlidingModeTuning

@@ -175,7 +175,7 @@ def mismatch_params(factor: float, base: SMAArmParams | None = None) -> SMAArmPa
 STUDY_ROWS: dict[str, tuple[str, dict[str, Any]]] = {
     "EKF-UI (paper)": ("ekf_ui", {}),
     "EKF (d̂ ≡ 0, same Q)": ("ekf", {}),
-    "EKF (d̂ ≡ 0, Q_σ = 1e12)": ("ekf", {"Q": (1e-10, 1e-4, 1e-10, 1e12)}),
+    "EKF (d̂ ≡ 0, own tuning)": ("ekf", {"Q": (1e-10, 1e-5, 1e-10, 1e12)}),
     "AEKF (ξ̇ random-walk state)": ("aekf", {}),
 }
 MISMATCH_FACTORS = (0.8, 1.2)

@@ -3,9 +3,8 @@
 Usage: ``PYTHONPATH=. python scripts/tune_observer.py [--observer ekf_ui|ekf|aekf] [--top N]
 [--seeds 0 1 2]``. Every combination of the grid below runs on the nominal plant (noise 1e-3 rad,
 one trajectory per seed) and on the ±20 % h0/k_s/m_load plants; it prints the best ``--top``
-combinations by a score that weighs the nominal RMSEs against the issue's limits (θ 0.05°,
-T 1 °C, σ 2 MPa), penalises a d̂–ξ̇ correlation below 0.8 (EKF-UI, AEKF) and any combination
-that diverged, gated or re-initialised. The shipped defaults in ``observers/estimators.py`` are
+combinations by their margins to the issue's limits (θ 0.05°, T 1 °C, σ 2 MPa, d̂–ξ̇
+correlation 0.8; see :func:`score`). The shipped defaults in ``observers/estimators.py`` are
 the winners of this script (see ``docs/observers.md``).
 """
 
@@ -22,7 +21,7 @@ from observers.study import StudyConfig, estimation_metrics, mismatch_params, ru
 GRIDS = {
     "ekf_ui": {
         "rho": [1.0, 1.5, 2.0, 3.0],
-        "epsilon": [0.02, 0.04, 0.06],
+        "epsilon": [0.02, 0.03, 0.04, 0.05, 0.06],
         "Q_omega": [1e-5, 1e-4, 1e-3],
         "Q_sigma": [1e9, 1e10, 1e11],
     },
@@ -48,15 +47,16 @@ def tuning_of(observer: str, combo: dict[str, float]) -> dict[str, object]:
 
 
 def score(nominal: list[dict], mismatch: list[dict], observer: str) -> float:
-    """Sum of RMSE/limit (nominal, mean over seeds) + 0.2 × the same under mismatch, plus
-    penalties: 5 per 0.1 of correlation below 0.8, 100 for a non-finite or flagged run."""
-    s = 0.0
-    for runs, weight in ((nominal, 1.0), (mismatch, 0.2)):
-        for key, limit in LIMITS.items():
-            s += weight * float(np.mean([m[key] for m in runs])) / limit
+    """Margins to the issue's limits on the nominal runs (mean over seeds): the ratios θ/0.05°,
+    T/1 °C, σ/2 MPa and, with an unknown-input estimate, (1 − corr)/(1 − 0.8); the score is their
+    largest plus their mean (the worst margin, and all of them), plus 0.1 × the mismatch runs'
+    worst θ/0.05° (their T and σ errors are model bias that tuning cannot remove), plus 100 for
+    a run that diverged, gated or re-initialised. Lower is better."""
+    ratios = [float(np.mean([m[key] for m in nominal])) / limit for key, limit in LIMITS.items()]
     if observer != "ekf":
-        corr = float(np.mean([m["d_corr"] for m in nominal]))
-        s += 50.0 * max(0.0, 0.8 - corr)
+        ratios.append((1.0 - float(np.mean([m["d_corr"] for m in nominal]))) / 0.2)
+    mismatch_theta = max(m["theta_deg"] for m in mismatch) / LIMITS["theta_deg"]
+    s = max(ratios) + float(np.mean(ratios)) + 0.1 * mismatch_theta
     if any(not m["finite"] or m["events"] for m in nominal + mismatch):
         s += 100.0
     return s if math.isfinite(s) else math.inf

@@ -346,3 +346,18 @@ def test_sparse_covariance_propagation_equals_dense_F_P_Ft(n):
     x1, P1 = x.copy(), P.copy()
     core.predict(x1, P1, 0.0, 1.2, cfg, p)
     np.testing.assert_allclose(P1, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_mismatch_stress_error_is_the_torque_model_bias(study):
+    """Under mismatch σ̂ is off by what the observer's torque model misses, Δτ(θ) / (A r)."""
+    nominal = SMAArmParams()
+    for factor, tr in study.mismatch.items():
+        th = tr.state[:, 0]
+        plant = tr.params
+        torque_error = (nominal.k_s - plant.k_s) * (th - nominal.theta_s0) + (
+            nominal.m_load - plant.m_load
+        ) * nominal.g * nominal.r_load * np.cos(th)
+        predicted = torque_error / (nominal.cross_section * nominal.r)
+        err = study.mismatch_outputs[factor][UI]["estimate"][:, 3] - tr.state[:, 3]
+        late = tr.t > 5.0
+        assert np.sqrt(np.mean((err[late] - predicted[late]) ** 2)) < 2e6, factor
