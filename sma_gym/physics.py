@@ -165,9 +165,11 @@ def step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, ter
 
     Runs the scalar :func:`advance` on row i, then the env's bookkeeping: step counter ``k``,
     ``out[i] = [mean ξ̇ (1/s), reward]``, ``flags[i] = [finite, terminated, truncated]``. Rows
-    with ``active[i]`` False are left alone. ``limits[i] = [V_max (V), T_max (°C), max_steps]``.
+    with ``active[i]`` False are left alone (flags [True, False, False]).
+    ``limits[i] = [V_max (V), T_max (°C), max_steps]``.
     """
     if not active[i]:
+        flags[i, 0], flags[i, 1], flags[i, 2] = True, False, False
         return
     xi = x[i]
     out[i, 0] = advance(xi, mem[i], V[i], n_sub, h, core[i])

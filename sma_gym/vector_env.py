@@ -210,15 +210,13 @@ class SMAArmVectorEnv(VectorEnv):
             )
         active = ~restart
         np.copyto(self._voltage, voltage, where=active)
-        self._flags[:] = (True, False, False)
         self._kernel(
             self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
             self._limits, self._ref_values, self._k, self._weights,
             self.settings.terminate_on_over_temperature, self._out, self._flags,
         )  # fmt: skip
-        bad = np.flatnonzero(~self._flags[:, 0])
-        if bad.size:
-            i = int(bad[0])
+        if not self._flags[:, 0].all():
+            i = int(np.flatnonzero(~self._flags[:, 0])[0])
             raise RuntimeError(
                 f"the plant state of arm {i} became non-finite: {self._x[i]!r} after V={self._voltage[i]}"
             )
@@ -232,10 +230,11 @@ class SMAArmVectorEnv(VectorEnv):
         final = None
         if mode == AutoresetMode.SAME_STEP and ended.any():
             final = ended, self._observations(), self._infos()
-        rows = np.flatnonzero(restart | (ended if mode == AutoresetMode.SAME_STEP else False))
-        for i in rows:
-            self._reset_arm(int(i), {})
-        if rows.size:
+        starting = restart | ended if mode == AutoresetMode.SAME_STEP else restart
+        if starting.any():
+            rows = np.flatnonzero(starting)
+            for i in rows:
+                self._reset_arm(int(i), {})
             self._after_resets(rows)
         self._ended = ended if mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, bool)
         reward[restart] = 0.0
@@ -278,8 +277,10 @@ class SMAArmVectorEnv(VectorEnv):
 
     def _refresh_noise(self, stepped: np.ndarray) -> None:
         """Draw the next noise block of every stepped arm whose step count is a multiple of it."""
-        for i in np.flatnonzero(stepped & (self._k % NOISE_CHUNK == 0)):
-            self._noise[i] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
+        due = stepped & (self._k % NOISE_CHUNK == 0)
+        if due.any():
+            for i in np.flatnonzero(due):
+                self._noise[i] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
 
     def _current_reference(self, rows: np.ndarray | None = None) -> np.ndarray:
         rows = np.arange(self.num_envs) if rows is None else rows
@@ -306,8 +307,9 @@ class SMAArmVectorEnv(VectorEnv):
             "time": self._k * self.dt,
             "over_temperature": self._x[:, 2] > self._limits[:, 1],
         }
+        every = np.ones(self.num_envs, dtype=np.bool_)
         for key in INFO_KEYS:
-            info[f"_{key}"] = np.ones(self.num_envs, dtype=np.bool_)
+            info[f"_{key}"] = every.copy()
         return info
 
     def render(self) -> tuple[np.ndarray, ...] | None:

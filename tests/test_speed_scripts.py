@@ -1,0 +1,83 @@
+"""The speed benchmark scripts run, write their results atomically, and the SB3 adapter works."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import bench_speed  # noqa: E402
+
+
+def test_quick_benchmark_writes_json_and_markdown(tmp_path):
+    out = tmp_path / "results"
+    results = bench_speed.main(["--quick", "--skip-fresh", "--skip-ppo", "--out", str(out)])
+    saved = json.loads(out.with_suffix(".json").read_text())
+    assert saved["scalar"]["steps_per_s"] == results["scalar"]["steps_per_s"]
+    for env_id in (bench_speed.PENDULUM, bench_speed.ARM, bench_speed.ESTIMATED):
+        assert saved["scalar"]["steps_per_s"][env_id] > 0
+        assert "TimeLimit" in saved["scalar"]["wrappers"][env_id]
+    assert set(saved["vector"]) == {"1", "64"} and set(saved["estimated_vector"]) == {"1", "64"}
+    assert saved["vector"]["64"]["native_vs_sync"] > 0
+    assert saved["observer"]["batched_filter_steps_per_s"] > 0
+    assert "arm_vs_pendulum >= 1.0" in saved["checks"]
+    text = out.with_suffix(".md").read_text()
+    assert "| SMAArm-v0 | 64 |" in text and "Pendulum-v1" in text
+    assert not list(tmp_path.glob(".results*"))  # no temporary files left behind
+
+
+def test_import_is_light_and_fast():
+    code = (
+        "import sys, time; t = time.perf_counter(); import sma_gym; t = time.perf_counter() - t; "
+        "print(t, [m for m in ('numba', 'scipy', 'torch', 'control') if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    seconds, heavy = out.stdout.split(maxsplit=1)
+    assert heavy.strip() == "[]"
+    assert float(seconds) < 2.0  # the target is 0.5 s (bench_speed.py measures it); loose for busy CI
+
+
+def test_sb3_adapter_matches_the_vector_env_and_trains():
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from sb3_vec_env import NativeVecEnv
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    venv = NativeVecEnv.make("sma_gym:SMAArm-v0", 3, episode_seconds=0.05)
+    reference = gym.make_vec(
+        "sma_gym:SMAArm-v0",
+        num_envs=3,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        episode_seconds=0.05,
+    )
+    venv.seed(4)
+    obs = venv.reset()
+    ref_obs, _ = reference.reset(seed=4)
+    np.testing.assert_array_equal(obs, ref_obs)
+    actions = np.full((3, 1), 2.0, dtype=np.float32)
+    for _ in range(12):
+        obs, reward, done, infos = venv.step(actions)
+        ref_obs, ref_reward, terminated, truncated, ref_info = reference.step(actions)
+        np.testing.assert_array_equal(obs, ref_obs)
+        np.testing.assert_array_equal(reward, ref_reward.astype(np.float32))
+        np.testing.assert_array_equal(done, terminated | truncated)
+        for i in np.flatnonzero(done):
+            np.testing.assert_array_equal(infos[i]["terminal_observation"], ref_info["final_obs"][i])
+            assert infos[i]["TimeLimit.truncated"]
+    assert done.all()  # 5-step episodes: the last of the 12 steps ended every episode
+    model = PPO("MlpPolicy", NativeVecEnv.make("sma_gym:SMAArm-v0", 4), n_steps=16, batch_size=32, n_epochs=1)
+    model.learn(total_timesteps=64)
+    assert model.num_timesteps >= 64
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        NativeVecEnv(gym.make_vec("sma_gym:SMAArm-v0", num_envs=2, vectorization_mode="vector_entry_point"))
