@@ -66,7 +66,7 @@ def test_sb3_adapter_matches_the_vector_env_and_trains():
     ref_obs, _ = reference.reset(seed=4)
     np.testing.assert_array_equal(obs, ref_obs)
     actions = np.full((3, 1), 2.0, dtype=np.float32)
-    for _ in range(12):
+    for _ in range(10):
         obs, reward, done, infos = venv.step(actions)
         ref_obs, ref_reward, terminated, truncated, ref_info = reference.step(actions)
         np.testing.assert_array_equal(obs, ref_obs)
@@ -75,7 +75,7 @@ def test_sb3_adapter_matches_the_vector_env_and_trains():
         for i in np.flatnonzero(done):
             np.testing.assert_array_equal(infos[i]["terminal_observation"], ref_info["final_obs"][i])
             assert infos[i]["TimeLimit.truncated"]
-    assert done.all()  # 5-step episodes: the last of the 12 steps ended every episode
+    assert done.all()  # 5-step episodes: steps 5 and 10 end every episode
     model = PPO("MlpPolicy", NativeVecEnv.make("sma_gym:SMAArm-v0", 4), n_steps=16, batch_size=32, n_epochs=1)
     model.learn(total_timesteps=64)
     assert model.num_timesteps >= 64
