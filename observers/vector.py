@@ -18,7 +18,6 @@ from typing import Any
 
 import numba
 import numpy as np
-from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from observers import core
@@ -193,17 +192,12 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
     ``{"observer_state": [θ, ω, T, σ (Pa)]}`` starts every reset filter there.
     """
 
-    def __init__(
-        self,
-        num_envs: int,
-        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-        max_episode_steps: int | None = None,
-        **kwargs: Any,
-    ) -> None:
+    def __init__(self, num_envs: int, *args: Any, **kwargs: Any) -> None:
         observer_kw = {key: kwargs.pop(key) for key in OBSERVER_KEYWORDS if key in kwargs}
-        super().__init__(num_envs, autoreset_mode, max_episode_steps, **kwargs)
+        super().__init__(num_envs, *args, **kwargs)
         # The scalar wrapper validates the observer keywords and builds the estimator.
-        template = EstimatedStateWrapper(SMAArmEnv(**kwargs), **observer_kw)
+        env_kw = {k: v for k, v in kwargs.items() if k not in ("autoreset_mode", "max_episode_steps")}
+        template = EstimatedStateWrapper(SMAArmEnv(**env_kw), **observer_kw)
         self.observer_name = template.observer_name
         self.observer = BatchedObserver(template.observer, self.num_envs)
         self.single_observation_space = template.observation_space

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -74,20 +75,18 @@ class EnvSettings:
     render_mode: str | None
 
     @classmethod
-    def create(
-        cls,
-        params: SMAArmParams | Mapping[str, Any] | None = None,
-        dt: float = 0.01,
-        sim_dt: float = 0.001,
-        task: str = "steps",
-        episode_seconds: float | None = None,
-        measurement_noise_std: float = 1e-3,
-        randomize: Mapping[str, Any] | None = None,
-        reward: RewardWeights | Mapping[str, Any] | None = None,
-        terminate_on_over_temperature: bool = True,
-        render_mode: str | None = None,
-    ) -> EnvSettings:
-        """Validate the keywords of `SMAArmEnv` (see its docstring); raises ValueError/TypeError."""
+    def create(cls, **kwargs: Any) -> EnvSettings:
+        """Validate the keywords of `SMAArmEnv` (its defaults where one is missing); raises
+        TypeError for an unknown keyword, ValueError for a bad value."""
+        bound = inspect.signature(SMAArmEnv.__init__).bind(None, **kwargs)
+        bound.apply_defaults()
+        return cls._validate(**{k: v for k, v in bound.arguments.items() if k != "self"})
+
+    @classmethod
+    def _validate(
+        cls, params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
+        terminate_on_over_temperature, render_mode,
+    ) -> EnvSettings:  # fmt: skip
         params = as_params(params)
         dt = _check_period("dt", dt)
         sim_dt = _check_period("sim_dt", sim_dt)

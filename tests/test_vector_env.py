@@ -34,20 +34,13 @@ def assert_same(a, b, path="") -> None:
         np.testing.assert_array_equal(a, b, err_msg=path, strict=True)
 
 
-def make_pair(n: int, mode: AutoresetMode, **kwargs):
+def make_pair(n: int, mode: AutoresetMode, env_id: str = "sma_gym:SMAArm-v0", **kwargs):
+    """The native vector env and a SyncVectorEnv of the scalar env, same keywords."""
     native = gym.make_vec(
-        "sma_gym:SMAArm-v0",
-        num_envs=n,
-        vectorization_mode="vector_entry_point",
-        autoreset_mode=mode,
-        **kwargs,
+        env_id, num_envs=n, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
     )
     sync = gym.make_vec(
-        "sma_gym:SMAArm-v0",
-        num_envs=n,
-        vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": mode},
-        **kwargs,
+        env_id, num_envs=n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
     )
     return native, sync
 
@@ -182,21 +175,7 @@ def test_errors():
 
 # --- the estimated-state vector env and the batched observer -----------------------------------
 def make_estimated_pair(n: int, mode: AutoresetMode, **kwargs):
-    native = gym.make_vec(
-        "sma_gym:SMAArmEstimated-v0",
-        num_envs=n,
-        vectorization_mode="vector_entry_point",
-        autoreset_mode=mode,
-        **kwargs,
-    )
-    sync = gym.make_vec(
-        "sma_gym:SMAArmEstimated-v0",
-        num_envs=n,
-        vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": mode},
-        **kwargs,
-    )
-    return native, sync
+    return make_pair(n, mode, "sma_gym:SMAArmEstimated-v0", **kwargs)
 
 
 @pytest.mark.parametrize("n", [3, 70])
