@@ -213,8 +213,8 @@ def _fresh_process(kind: str, env_id: str) -> tuple[float, float]:
 
 def bench_fresh(repeats: int) -> dict:
     cases = {"SMAArm-v0": ("scalar", ARM), "SMAArmEstimated-v0": ("scalar", ESTIMATED)}
-    cases["SMAArm-v0 vector N=16"] = ("16", ARM)
-    cases["SMAArmEstimated-v0 vector N=16"] = ("16", ESTIMATED)
+    cases["SMAArm-v0 vector N=64"] = ("64", ARM)
+    cases["SMAArmEstimated-v0 vector N=64"] = ("64", ESTIMATED)
     import_only = [sys.executable, "-c", "import sys, sma_gym; print(sorted(sys.modules))"]
     mods = subprocess.run(import_only, capture_output=True, text=True, check=True, cwd=ROOT).stdout
     out: dict = {
