@@ -7,6 +7,7 @@ See ``docs/observers.md``. Public names: :class:`EKFUI`, :class:`EKF`, :class:`A
 from observers.estimators import (
     EKF,
     EKFUI,
+    EKFUI_CLOSED_LOOP,
     ESTIMATORS,
     AugmentedEKF,
     AugmentedTuning,
@@ -19,6 +20,7 @@ from observers.estimators import (
 __all__ = [
     "EKF",
     "EKFUI",
+    "EKFUI_CLOSED_LOOP",
     "ESTIMATORS",
     "AugmentedEKF",
     "AugmentedTuning",

@@ -18,6 +18,7 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import numpy as np
@@ -28,6 +29,7 @@ from sma_gym.params import SMAArmParams, as_params
 __all__ = [
     "EKF",
     "EKFUI",
+    "EKFUI_CLOSED_LOOP",
     "ESTIMATORS",
     "AugmentedEKF",
     "Estimator",
@@ -316,6 +318,15 @@ class AugmentedEKF(Estimator):
 
 
 ESTIMATORS: dict[str, type[Estimator]] = {"ekf_ui": EKFUI, "ekf": EKF, "aekf": AugmentedEKF}
+
+# EKF-UI tuning for closed-loop use (`scripts/tune_observer.py --transformation`): a larger Q_σ and
+# a gentler sliding-mode slope keep T̂ within ≈ 0.6 °C through a sustained transformation, where
+# the defaults (tuned on the paper's study) let it lag ≈ 4.6 °C, at the price of a slower start
+# from a wrong T (study T RMSE 0.77 vs 0.21 °C). Use as ``EKFUI(**EKFUI_CLOSED_LOOP)`` or
+# ``gym.make("sma_gym:SMAArmEstimated-v0", **EKFUI_CLOSED_LOOP)``.
+EKFUI_CLOSED_LOOP: Mapping[str, Any] = MappingProxyType(
+    {"rho": 1.5, "epsilon": 0.08, "Q": (1e-10, 1e-3, 1e-10, 3e11)}
+)
 
 
 def make_estimator(

@@ -13,13 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from observers.estimators import Estimator, make_estimator
+from observers.estimators import EKFUI_CLOSED_LOOP, Estimator, make_estimator
 from sma_gym.params import SMAArmParams, as_params
 
 __all__ = [
     "INITIAL_OFFSET",
     "MISMATCH_FIELDS",
+    "PROFILES",
     "STUDY_ROWS",
+    "TRANSFORMATION",
     "StudyConfig",
     "StudyResult",
     "Trajectory",
@@ -30,6 +32,7 @@ __all__ = [
     "run_study",
     "simulate_plant",
     "study_voltage",
+    "transformation_voltage",
 ]
 
 INITIAL_OFFSET = np.array([0.02, 0.0, 3.0, 5e6])  # observer start minus truth: rad, rad/s, °C, Pa
@@ -37,7 +40,7 @@ MISMATCH_FIELDS = ("h0", "k_s", "m_load")
 
 
 def study_voltage(t: np.ndarray) -> np.ndarray:
-    """The open-loop profile (V) at times ``t`` (s)."""
+    """The paper-style open-loop profile (V) at times ``t`` (s)."""
     t = np.asarray(t, dtype=np.float64)
     v = 1.0 + 0.15 * np.sin(2.0 * np.pi * t / 15.0)
     v = np.where(t < 3.0, 5.0, v)
@@ -45,17 +48,40 @@ def study_voltage(t: np.ndarray) -> np.ndarray:
     return np.where(t >= 50.0, 0.0, v)
 
 
+def transformation_voltage(t: np.ndarray) -> np.ndarray:
+    """A sustained transformation, like a controller's step up (V): 5 V for 1 s, 1.75 V until 3 s
+    (ξ̇ ≈ −0.3 1/s for ≈ 1.5 s), 1.0 V (hold) until 10 s, then 0 V (cooling) until 20 s."""
+    t = np.asarray(t, dtype=np.float64)
+    return np.select([t < 1.0, t < 3.0, t < 10.0], [5.0, 1.75, 1.0], 0.0)
+
+
+PROFILES = {"paper": study_voltage, "transformation": transformation_voltage}
+
+
 @dataclass(frozen=True)
 class StudyConfig:
-    """The study's settings: ``dt`` (s), ``seconds``, ``noise_std`` (rad), ``seed``, ``skip``
-    (s excluded from the RMSE), ``d_window`` (s, the moving average of d̂ for the correlation)."""
+    """The study's settings: ``profile`` (a name of ``PROFILES``), ``dt`` (s), ``seconds``,
+    ``noise_std`` (rad), ``seed``, ``skip`` (s excluded from the RMSE), ``d_window`` (s, the
+    moving average of d̂ for the correlation), ``offset`` (observer start minus truth: rad,
+    rad/s, °C, Pa)."""
 
+    profile: str = "paper"
     dt: float = 0.01
     seconds: float = 80.0
     noise_std: float = 1e-3
     seed: int = 0
     skip: float = 5.0
     d_window: float = 0.05
+    offset: tuple[float, float, float, float] = tuple(INITIAL_OFFSET)
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"unknown study profile {self.profile!r}; expected one of {sorted(PROFILES)}")
+
+
+# the sustained-transformation run: truth and observer both start at the cold equilibrium, as in
+# the estimated env
+TRANSFORMATION = StudyConfig(profile="transformation", seconds=20.0, skip=0.0, offset=(0.0, 0.0, 0.0, 0.0))
 
 
 @dataclass(frozen=True)
@@ -74,7 +100,7 @@ class Trajectory:
 def simulate_plant(
     params: SMAArmParams | Mapping[str, Any] | None = None, config: StudyConfig = StudyConfig()
 ) -> Trajectory:
-    """Drive `SMAArmEnv` with :func:`study_voltage` (over-temperature termination off)."""
+    """Drive `SMAArmEnv` with the config's voltage profile (over-temperature termination off)."""
     from sma_gym.env import SMAArmEnv
 
     params = as_params(params)
@@ -89,7 +115,7 @@ def simulate_plant(
     env.reset(seed=config.seed)
     n = env.max_steps
     t = np.arange(1, n + 1) * env.dt
-    volts = study_voltage(t - env.dt)  # the voltage held over (t - dt, t]
+    volts = PROFILES[config.profile](t - env.dt)  # the voltage held over (t - dt, t]
     measured, xi_rate, state = np.zeros(n), np.zeros(n), np.zeros((n, 5))
     action = np.zeros(1, dtype=np.float32)
     for k in range(n):
@@ -174,6 +200,7 @@ def mismatch_params(factor: float, base: SMAArmParams | None = None) -> SMAArmPa
 # name in the tables -> (estimator, tuning overrides)
 STUDY_ROWS: dict[str, tuple[str, dict[str, Any]]] = {
     "EKF-UI (paper)": ("ekf_ui", {}),
+    "EKF-UI (closed-loop preset)": ("ekf_ui", dict(EKFUI_CLOSED_LOOP)),
     "EKF (d̂ ≡ 0, same Q)": ("ekf", {}),
     "EKF (d̂ ≡ 0, own tuning)": ("ekf", {"Q": (1e-10, 1e-5, 1e-10, 1e12)}),
     "AEKF (ξ̇ random-walk state)": ("aekf", {}),
@@ -201,15 +228,19 @@ def run_study(config: StudyConfig = StudyConfig(), mismatch: bool = True) -> Stu
     parameters."""
     nominal_params = SMAArmParams()
     nominal = simulate_plant(nominal_params, config)
-    outputs = {row: run_estimator(name, nominal, **kw) for row, (name, kw) in STUDY_ROWS.items()}
+    offset = np.asarray(config.offset, dtype=np.float64)
+    outputs = {
+        row: run_estimator(name, nominal, offset=offset, **kw) for row, (name, kw) in STUDY_ROWS.items()
+    }
     metrics = {row: estimation_metrics(out, nominal, config) for row, out in outputs.items()}
     plants, mis_out, mis_metrics = {}, {}, {}
     for factor in MISMATCH_FACTORS if mismatch else ():
         tr = simulate_plant(mismatch_params(factor, nominal_params), config)
         plants[factor] = tr
-        # started, as in the nominal run, at the truth's initial state plus INITIAL_OFFSET
+        # started, as in the nominal run, at the truth's initial state plus the offset
         mis_out[factor] = {
-            row: run_estimator(name, tr, nominal_params, **kw) for row, (name, kw) in STUDY_ROWS.items()
+            row: run_estimator(name, tr, nominal_params, offset, **kw)
+            for row, (name, kw) in STUDY_ROWS.items()
         }
         mis_metrics[factor] = {row: estimation_metrics(o, tr, config) for row, o in mis_out[factor].items()}
     return StudyResult(config, nominal, outputs, metrics, plants, mis_out, mis_metrics)

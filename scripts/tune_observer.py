@@ -5,7 +5,8 @@ Usage: ``PYTHONPATH=. python scripts/tune_observer.py [--observer ekf_ui|ekf|aek
 one trajectory per seed) and on the ±20 % h0/k_s/m_load plants; it prints the best ``--top``
 combinations by their margins to the issue's limits (θ 0.05°, T 1 °C, σ 2 MPa, d̂–ξ̇
 correlation 0.8; see :func:`score`). The shipped defaults in ``observers/estimators.py`` are
-the winners of this script (see ``docs/observers.md``).
+the winners of this script; ``observers.EKFUI_CLOSED_LOOP`` is the winner with ``--transformation``
+(see ``docs/observers.md``).
 """
 
 from __future__ import annotations
@@ -16,14 +17,21 @@ import math
 
 import numpy as np
 
-from observers.study import StudyConfig, estimation_metrics, mismatch_params, run_estimator, simulate_plant
+from observers.study import (
+    TRANSFORMATION,
+    StudyConfig,
+    estimation_metrics,
+    mismatch_params,
+    run_estimator,
+    simulate_plant,
+)
 
 GRIDS = {
     "ekf_ui": {
-        "rho": [1.0, 1.5, 2.0, 3.0],
-        "epsilon": [0.02, 0.03, 0.04, 0.05, 0.06],
-        "Q_omega": [1e-5, 1e-4, 1e-3],
-        "Q_sigma": [1e9, 1e10, 1e11],
+        "rho": [1.5, 2.0, 3.0],
+        "epsilon": [0.03, 0.04, 0.05, 0.06, 0.08],
+        "Q_omega": [1e-4, 1e-3],
+        "Q_sigma": [1e9, 1e10, 3e10, 1e11, 3e11],
     },
     "ekf": {"Q_omega": [1e-5, 1e-4, 1e-3], "Q_sigma": [1e10, 1e11, 1e12, 1e13]},
     "aekf": {
@@ -46,15 +54,18 @@ def tuning_of(observer: str, combo: dict[str, float]) -> dict[str, object]:
     return kw
 
 
-def score(nominal: list[dict], mismatch: list[dict], observer: str) -> float:
+def score(nominal: list[dict], mismatch: list[dict], observer: str, transformation: dict | None) -> float:
     """Margins to the issue's limits on the nominal runs (mean over seeds): the ratios θ/0.05°,
     T/1 °C, σ/2 MPa and, with an unknown-input estimate, (1 − corr)/(1 − 0.8); the score is their
     largest plus their mean (the worst margin, and all of them), plus 0.1 × the mismatch runs'
     worst θ/0.05° (their T and σ errors are model bias that tuning cannot remove), plus 100 for
-    a run that diverged, gated or re-initialised. Lower is better."""
+    a run that diverged, gated or re-initialised. Lower is better. With ``transformation`` (the
+    sustained-transformation run's metrics) its largest |T̂ − T| / 1 °C joins the ratios."""
     ratios = [float(np.mean([m[key] for m in nominal])) / limit for key, limit in LIMITS.items()]
     if observer != "ekf":
         ratios.append((1.0 - float(np.mean([m["d_corr"] for m in nominal]))) / 0.2)
+    if transformation is not None:
+        ratios.append(transformation["T_max"] / LIMITS["T"])
     mismatch_theta = max(m["theta_deg"] for m in mismatch) / LIMITS["theta_deg"]
     s = max(ratios) + float(np.mean(ratios)) + 0.1 * mismatch_theta
     if any(not m["finite"] or m["events"] for m in nominal + mismatch):
@@ -69,12 +80,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--observer", choices=sorted(GRIDS), default="ekf_ui")
     parser.add_argument("--top", type=int, default=8)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument(
+        "--transformation",
+        action="store_true",
+        help="also score the worst T error of the sustained-transformation run (closed-loop-like use)",
+    )
     args = parser.parse_args(argv)
 
     configs = [StudyConfig(seed=s) for s in args.seeds]
     nominal_runs = [simulate_plant(None, c) for c in configs]
     mismatch_runs = [simulate_plant(mismatch_params(f), configs[0]) for f in (0.8, 1.2)]
     nominal_params = nominal_runs[0].params
+    transformation_run = simulate_plant(None, TRANSFORMATION)
+    start = np.asarray(TRANSFORMATION.offset)
     grid = GRIDS[args.observer]
     rows = []
     for values in itertools.product(*grid.values()):
@@ -88,18 +106,25 @@ def main(argv: list[str] | None = None) -> None:
             estimation_metrics(run_estimator(args.observer, tr, nominal_params, **kw), tr, configs[0])
             for tr in mismatch_runs
         ]
-        rows.append((score(nom, mis, args.observer), combo, nom, mis))
+        tra = estimation_metrics(
+            run_estimator(args.observer, transformation_run, offset=start, **kw),
+            transformation_run,
+            TRANSFORMATION,
+        )
+        s = score(nom, mis, args.observer, tra if args.transformation else None)
+        rows.append((s, combo, nom, mis, tra))
     rows.sort(key=lambda r: r[0])
     print(f"{args.observer}: {len(rows)} combinations, seeds {args.seeds}; best {args.top}:")
     head = "score  " + " ".join(f"{k:>9}" for k in grid)
-    print(head + "   θ°      T °C   σ MPa   corr | mismatch θ°  T °C   σ MPa")
-    for s, combo, nom, mis in rows[: args.top]:
+    print(head + "   θ°      T °C   σ MPa   corr | mismatch θ°  T °C   σ MPa | transf. max T err °C")
+    for s, combo, nom, mis, tra in rows[: args.top]:
         n = {k: np.mean([m[k] for m in nom]) for k in ("theta_deg", "T", "sigma_MPa", "d_corr")}
         mm = {k: max(m[k] for m in mis) for k in ("theta_deg", "T", "sigma_MPa")}
         cells = " ".join(f"{v:>9.3g}" for v in combo.values())
         print(
             f"{s:5.2f}  {cells}  {n['theta_deg']:.4f}  {n['T']:.3f}  {n['sigma_MPa']:.3f}  "
-            f"{n['d_corr']:.3f} | {mm['theta_deg']:.4f}  {mm['T']:.2f}  {mm['sigma_MPa']:.2f}"
+            f"{n['d_corr']:.3f} | {mm['theta_deg']:.4f}  {mm['T']:.2f}  {mm['sigma_MPa']:.2f} | "
+            f"{tra['T_max']:.2f}"
         )
 
 

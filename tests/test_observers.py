@@ -361,3 +361,18 @@ def test_mismatch_stress_error_is_the_torque_model_bias(study):
         err = study.mismatch_outputs[factor][UI]["estimate"][:, 3] - tr.state[:, 3]
         late = tr.t > 5.0
         assert np.sqrt(np.mean((err[late] - predicted[late]) ** 2)) < 2e6, factor
+
+
+def test_closed_loop_preset_keeps_temperature_through_a_sustained_transformation(study):
+    from observers.study import TRANSFORMATION
+
+    preset, aekf = "EKF-UI (closed-loop preset)", "AEKF (ξ̇ random-walk state)"
+    m = study.metrics[preset]  # still within the figures on the paper's study
+    assert m["theta_deg"] < 0.05 and m["T"] < 1.0 and m["sigma_MPa"] < 2.0 and m["d_corr"] >= 0.8
+    run = run_study(TRANSFORMATION, mismatch=False)
+    assert run.metrics[preset]["T_max"] < 1.0
+    assert run.metrics[aekf]["T_max"] < 1.0
+    # the paper's tuning lets T̂ lag: the transformation it cannot follow goes to T through the gain
+    assert run.metrics[UI]["T_max"] > 2.0 * run.metrics[preset]["T_max"]
+    for row in run.metrics.values():
+        assert row["finite"] and row["events"] == 0

@@ -2,8 +2,9 @@
 
 Writes to ``--out`` (default ``results/reproduce``): ``fig3_states.png`` (true vs EKF-UI
 estimated θ, ω, T, σ), ``fig4_errors.png`` (estimation errors, EKF-UI and the plain EKF),
-``fig5_unknown_input.png`` (ξ̇ vs d̂), ``rmse.md``/``rmse.csv`` (every estimator, nominal plant)
-and ``mismatch.md``/``mismatch.csv`` (plant h0, k_s, m_load × 0.8 and × 1.2, observers nominal).
+``fig5_unknown_input.png`` (ξ̇ vs d̂), ``rmse.md``/``rmse.csv`` (every estimator, nominal plant),
+``mismatch.md``/``mismatch.csv`` (plant h0, k_s, m_load × 0.8 and × 1.2, observers nominal) and
+``transformation.md``/``.csv`` + ``transformation_errors.png`` (a sustained transformation).
 The study itself is :func:`observers.study.run_study`.
 """
 
@@ -126,10 +127,40 @@ def plot_figures(result, out: Path) -> list[Path]:
     return paths
 
 
+def plot_transformation(result, out: Path) -> Path:
+    """T and σ errors of every estimator through the sustained transformation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sma_gym.plotting import save_figure
+
+    tr = result.nominal
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7), constrained_layout=True)
+    axes[0].plot(tr.t, tr.xi_rate, color="k", lw=1.2, label="true ξ̇")
+    for i, (name, res) in enumerate(result.outputs.items()):
+        err = res["estimate"] - tr.state
+        axes[1].plot(tr.t, err[:, 2], color=f"C{i}", lw=0.9, label=name)
+        axes[2].plot(tr.t, err[:, 3] / 1e6, color=f"C{i}", lw=0.6)
+        if name.startswith(("EKF-UI", "AEKF")):
+            axes[0].plot(tr.t, res["estimate"][:, 4], color=f"C{i}", lw=0.6, alpha=0.8, label=f"d̂ {name}")
+    axes[0].set_ylabel("ξ̇ (1/s)")
+    axes[1].set_ylabel("T̂ − T (°C)")
+    axes[2].set_ylabel("σ̂ − σ (MPa)")
+    axes[0].legend(loc="best", fontsize=7)
+    axes[1].legend(loc="best", fontsize=7)
+    axes[-1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("Sustained transformation: what a fixed-gain d̂ leaves to the Kalman gain")
+    return save_figure(fig, out / "transformation_errors.png")
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from observers.study import MISMATCH_FIELDS, StudyConfig, run_study
+    from observers.study import MISMATCH_FIELDS, TRANSFORMATION, StudyConfig, run_study
 
     start = time.perf_counter()
     config = StudyConfig(seed=args.seed)
@@ -150,7 +181,16 @@ def run(args: argparse.Namespace) -> int:
         write_text(out / "mismatch.md", md)
         write_text(out / "mismatch.csv", csv_text)
         print(md)
-    for path in plot_figures(result, out):
+    transformation = run_study(TRANSFORMATION, mismatch=False)
+    md, csv_text = tables(
+        [("sustained transformation", transformation.metrics)],
+        "Sustained transformation (5 V for 1 s, 1.75 V until 3 s, 1 V until 10 s, 0 V until 20 s), "
+        "observers started at the true cold equilibrium; errors over the whole run.",
+    )
+    write_text(out / "transformation.md", md)
+    write_text(out / "transformation.csv", csv_text)
+    print(md)
+    for path in [*plot_figures(result, out), plot_transformation(transformation, out)]:
         print(f"  figure: {path}")
     print(f"done in {time.perf_counter() - start:.1f} s; tables in {out}")
     return 0
