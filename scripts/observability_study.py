@@ -12,14 +12,14 @@ then its best checkpoint is run at the plant period on held-out staircase episod
 ``runs.csv`` (one row per run) and ``table.md`` (mean ± std over seeds) to ``--out``; finished
 runs are reused, so an interrupted study continues where it stopped.
 
-    PYTHONPATH=. python scripts/observability_study.py --algo ppo --seeds 0 1 2 -n 300000
+    PYTHONPATH=. python scripts/observability_study.py --algo ppo --seeds 0 1 2 -n 300000 \
+        --table docs/img/observability.md --plot docs/img/observability_curves.png
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -28,8 +28,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from training.evaluate import evaluate_folder
+from training.evaluate import evaluate_folder, run_episode
 from training.rl_common import write_text
+from training.rl_plots import plot_learning_curves
 from training.train import TrainConfig, train
 
 VARIANTS = {  # name -> (env id, observation wrapper, description)
@@ -79,8 +80,8 @@ def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path) -> 
     return row
 
 
-def table(rows: list[dict], algo: str, n_timesteps: int) -> str:
-    """Markdown: mean ± std over seeds of each variant."""
+def table(rows: list[dict], algo: str, n_timesteps: int, lqr: dict | None = None) -> str:
+    """Markdown: mean ± std over seeds of each variant (and the LQR reference row)."""
     lines = [
         f"{algo.upper()}, {n_timesteps} agent steps (0.1 s each) per run; held-out staircase episodes, "
         f"seeds {EVAL_SEEDS[0]}–{EVAL_SEEDS[-1]}.",
@@ -94,15 +95,37 @@ def table(rows: list[dict], algo: str, n_timesteps: int) -> str:
         if not sel:
             continue
         rmse = np.array([r["rmse_deg"] for r in sel])
-        std = float(rmse.std(ddof=1)) if len(sel) > 1 else math.nan
+        spread = f" ± {rmse.std(ddof=1):.2f}" if len(sel) > 1 else ""
         per_seed = ", ".join(f"{v:.2f}" for v in rmse)
         lines.append(
-            f"| {variant}: {text} | {len(sel)} | {rmse.mean():.2f} ± {std:.2f} | {per_seed} | "
+            f"| {variant}: {text} | {len(sel)} | {rmse.mean():.2f}{spread} | {per_seed} | "
             f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
             f"{np.mean([r['mean_return'] for r in sel]):.0f} | "
             f"{np.mean([r['train_seconds'] for r in sel]):.0f} |"
         )
+    if lqr is not None:
+        lines.append(
+            f"| reference: LQR (defaults) on the EKF-UI estimate | – | {lqr['rmse_deg']:.2f} | – | "
+            f"{lqr['peak_T']:.1f} | {lqr['over_temperature']} | {lqr['mean_return']:.0f} | – |"
+        )
     return "\n".join(lines) + "\n"
+
+
+def lqr_reference() -> dict:
+    """`controllers.LQR` with its defaults on ``SMAArmEstimated-v0``, the same held-out episodes."""
+    import gymnasium as gym
+
+    from controllers.state_feedback import LQR
+
+    env = gym.make("SMAArmEstimated-v0", task="steps")
+    controller = LQR.from_env(env)
+    metrics = [run_episode(controller, env, s) for s in EVAL_SEEDS]
+    return {
+        "rmse_deg": float(np.mean([m.rmse_deg for m in metrics])),
+        "peak_T": float(max(m.peak_T for m in metrics)),
+        "over_temperature": int(sum(m.over_temperature for m in metrics)),
+        "mean_return": float(np.mean([m.episode_return for m in metrics])),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--out", type=Path, default=Path("runs/observability"))
     parser.add_argument("--table", type=Path, help="also copy table.md here (e.g. docs/img/observability.md)")
+    parser.add_argument("--plot", type=Path, help="learning curves of every variant (PNG)")
     args = parser.parse_args(argv)
 
     import torch
@@ -127,10 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     keys = list(rows[0])
     csv = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
     write_text(args.out / "runs.csv", "\n".join(csv) + "\n")
-    md = table(rows, args.algo, args.n_timesteps)
+    md = table(rows, args.algo, args.n_timesteps, lqr_reference())
     write_text(args.out / "table.md", md)
     if args.table is not None:
         write_text(args.table, md)
+    if args.plot is not None:
+        csvs = {v: [args.out / f"{v}-s{s}" / "evaluations.csv" for s in args.seeds] for v in args.variants}
+        groups = {v: [p for p in paths if p.is_file()] for v, paths in csvs.items()}
+        title = f"{args.algo.upper()}: raw angle history vs EKF-UI estimate vs true state"
+        plot_learning_curves({v: p for v, p in groups.items() if p}, args.plot, title)
     print(md)
     return 0
 

@@ -33,7 +33,7 @@ class EpisodeMetrics:
 
 
 def run_episode(
-    controller: Any, env: Any, seed: int, options: Mapping[str, Any] | None = None
+    controller: Any, env: Any, seed: int | None, options: Mapping[str, Any] | None = None
 ) -> EpisodeMetrics:
     """Run ``controller`` (``reset``/``act``) for one episode of ``env`` reset with ``seed``."""
     obs, info = env.reset(seed=seed, options=None if options is None else dict(options))

@@ -186,6 +186,12 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any], wrappers: Sequence[tupl
     return env
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None], suffix: str = "") -> None:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``.
 
@@ -197,6 +203,7 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], suffix: str = 
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
