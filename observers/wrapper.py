@@ -15,6 +15,7 @@ with the new measurement.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -34,17 +35,11 @@ OBS_HIGH = np.array([np.pi, 100.0, 500.0, 1000.0, 100.0, np.pi], dtype=np.float3
 _TO_OBS = np.array([1.0, 1.0, 1.0, 1e-6, 1.0])  # SI estimate -> observation units
 _LOW, _HIGH = OBS_LOW.astype(np.float64), OBS_HIGH.astype(np.float64)
 
+# the keywords that make_estimated_env passes to the wrapper: the observer's and every tuning field
 OBSERVER_KEYWORDS = (
     "observer",
     "observer_params",
-    "Q",
-    "R",
-    "P0",
-    "rho",
-    "epsilon",
-    "n_substeps",
-    "gate",
-    "max_rejections",
+    *dict.fromkeys(f.name for est in ESTIMATORS.values() for f in dataclasses.fields(est.TUNING)),
 )
 
 
