@@ -69,7 +69,8 @@ class KalmanTuning:
     - ``R``: measurement-noise variance (rad²);
     - ``P0``: the initial covariance diagonal (same units as Q);
     - ``n_substeps``: Euler sub-steps per interval (None: ⌈dt / 1 ms⌉, 10 at dt = 0.01 s);
-    - ``gate``: innovations beyond ``gate`` standard deviations √(P_θθ + R) are not used (0: off);
+    - ``gate``: innovations beyond ``gate`` standard deviations √(P_θθ + R) are not used (0: off;
+      the default 100 leaves room for the ≈ 28 σ innovations at the end of a 5 V pulse);
     - ``max_rejections``: that many gated steps in a row restart the filter from the measurement.
     """
 
@@ -102,8 +103,9 @@ class KalmanTuning:
 @dataclass(frozen=True)
 class SlidingModeTuning(KalmanTuning):
     """:class:`KalmanTuning` plus the sliding-mode unknown input d̂ = −ρ sat(e, ε):
-    ``rho`` (1/s, the bound on |d̂|) and ``epsilon`` (rad, the boundary layer). Keep ρ/ε below
-    ≈ 100 /(s·rad) or d̂ chatters (MODEL.md §3)."""
+    ``rho`` (1/s, the bound on |d̂|) and ``epsilon`` (rad, the boundary layer). The slope ρ/ε is
+    what matters: on the study 25–40 (s·rad)⁻¹ meets the issue's figures, 50 loses the d̂–ξ̇
+    correlation and 100 chatters (σ̂ lost); see ``docs/observers.md``."""
 
     rho: float = 2.0
     epsilon: float = 0.06
