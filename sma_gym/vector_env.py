@@ -116,6 +116,10 @@ class SMAArmVectorEnv(VectorEnv):
         self._flags = np.zeros((n, 3), dtype=np.bool_)  # [finite, terminated, truncated]
         self._ended = np.zeros(n, dtype=np.bool_)  # the episode of arm i is over
         self._started = np.zeros(n, dtype=np.bool_)  # arm i has had a first reset
+        self._all_started = False
+        self._rows = np.arange(n)
+        self._everyone = np.ones(n, dtype=np.bool_)  # read-only: the kernels' mask when all step
+        self._no_one = np.zeros(n, dtype=np.bool_)  # read-only
         self._kernel = physics.step_batch if n >= PARALLEL_MIN_ENVS else physics.step_batch_serial
 
     # ------------------------------------------------------------------------------------
@@ -172,6 +176,7 @@ class SMAArmVectorEnv(VectorEnv):
                 self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
             self._reset_arm(int(i), options)
         self._after_resets(rows)
+        self._all_started = bool(self._started.all())
         obs = self._observations()
         info = self._infos()
         if mask is not None:
@@ -196,20 +201,24 @@ class SMAArmVectorEnv(VectorEnv):
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every arm by one control period (``actions``: (N, 1) volts, clipped to [0, V_max])."""
-        if not self._started.all():
+        if not self._all_started:
             raise RuntimeError(
                 f"arms {np.flatnonzero(~self._started).tolist()} were never reset: call reset() before step()"
             )
         voltage = self._applied_voltages(actions)
         mode = self.autoreset_mode
-        restart = self._ended.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(self.num_envs, bool)
-        if mode == AutoresetMode.DISABLED and self._ended.any():
+        any_ended = bool(self._ended.any())
+        if mode == AutoresetMode.DISABLED and any_ended:
             raise RuntimeError(
                 f"arms {np.flatnonzero(self._ended).tolist()} ended their episode and autoreset_mode is "
                 "DISABLED: reset them with options={'reset_mask': mask} first"
             )
-        active = ~restart
-        np.copyto(self._voltage, voltage, where=active)
+        if mode == AutoresetMode.NEXT_STEP and any_ended:
+            restart, active = self._ended.copy(), ~self._ended
+            np.copyto(self._voltage, voltage, where=active)
+        else:
+            restart, active = self._no_one, self._everyone
+            self._voltage[:] = voltage
         self._kernel(
             self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
             self._limits, self._ref_values, self._k, self._weights,
@@ -237,7 +246,8 @@ class SMAArmVectorEnv(VectorEnv):
                 self._reset_arm(int(i), {})
             self._after_resets(rows)
         self._ended = ended if mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, bool)
-        reward[restart] = 0.0
+        if restart is not self._no_one:
+            reward[restart] = 0.0
         obs = self._observations()
         info = self._infos()
         if final is not None:
@@ -283,17 +293,22 @@ class SMAArmVectorEnv(VectorEnv):
                 self._noise[i] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
 
     def _current_reference(self, rows: np.ndarray | None = None) -> np.ndarray:
-        rows = np.arange(self.num_envs) if rows is None else rows
+        if rows is None:
+            return self._ref_values[self._rows, np.minimum(self._k, self.max_steps)]
         return self._ref_values[rows, np.minimum(self._k[rows], self.max_steps)]
 
     def _plant_observations(self, rows: np.ndarray | None = None) -> np.ndarray:
         """The scalar env's observation [θ_measured, θ_ref] (float32) of the arms ``rows`` (all)."""
-        rows = np.arange(self.num_envs) if rows is None else rows
-        obs = np.empty((len(rows), 2), dtype=np.float32)
-        noise = self._noise[rows, self._k[rows] % NOISE_CHUNK]
-        obs[:, 0] = self._x[rows, 0] + self.settings.measurement_noise_std * noise
+        if rows is None:
+            obs = np.empty((self.num_envs, 2), dtype=np.float32)
+            noise = self._noise[self._rows, self._k % NOISE_CHUNK]
+            obs[:, 0] = self._x[:, 0] + self.settings.measurement_noise_std * noise
+        else:
+            obs = np.empty((len(rows), 2), dtype=np.float32)
+            noise = self._noise[rows, self._k[rows] % NOISE_CHUNK]
+            obs[:, 0] = self._x[rows, 0] + self.settings.measurement_noise_std * noise
         obs[:, 1] = self._current_reference(rows)
-        return np.clip(obs, -np.pi, np.pi)
+        return np.clip(obs, -np.pi, np.pi, out=obs)
 
     def _observations(self) -> np.ndarray:
         return self._plant_observations()
