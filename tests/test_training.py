@@ -215,17 +215,18 @@ def test_policy_controller_rejects_unknown_chains():
 
 
 def test_shipped_policy_loads_and_meets_its_figures():
-    """One staircase episode on the EKF-UI env: never over T_max, RMSE within 1.5× of LQR on EKF-UI."""
-    from controllers.state_feedback import LQR
+    """The benchmark's scenarios: never over T_max; staircase RMSE within 1.5× of LQR on EKF-UI."""
+    from training import benchmark
+    from training.evaluate import evaluate_on_scenarios
+    from training.scenarios import scenario_names
 
     controller = PolicyController.load(SHIPPED)
-    assert controller.env_id == "SMAArmEstimated-v0"
-    env = controller.make_env(task="steps")
-    policy = run_episode(controller, env, seed=0)
-    lqr = run_episode(LQR.from_env(env), env, seed=0)
-    assert not policy.over_temperature and policy.peak_T < env.unwrapped.params.T_max
-    assert policy.steps == 5000
-    assert policy.rmse_deg <= 1.5 * lqr.rmse_deg, (policy, lqr)
+    assert controller.env_id == "SMAArmEstimated-v0" and controller.repeat == 10
+    results = {job.scenario: m for job, m, _ in evaluate_on_scenarios(SHIPPED, scenario_names())}
+    for name, m in results.items():
+        assert m["time_over_T_max_s"] == 0.0 and m["peak_T_C"] < 120.0, (name, m["peak_T_C"])
+    ((_, lqr, _),) = benchmark.run_benchmark([benchmark.Job("lqr", "staircase")], workers=1, progress=str)
+    assert results["staircase"]["rmse_deg"] <= 1.5 * lqr["rmse_deg"], (results["staircase"], lqr)
 
 
 def test_controllers_and_env_work_without_torch():
@@ -245,3 +246,23 @@ def test_controllers_and_env_work_without_torch():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_run_episode_metrics_of_a_known_episode():
+    class Constant:
+        def __init__(self, volts: float) -> None:
+            self.volts = volts
+
+        def reset(self, seed=None) -> None:
+            pass
+
+        def act(self, observation, info):
+            return np.array([self.volts], dtype=np.float32)
+
+    env = gym.make("SMAArm-v0", task="hold", episode_seconds=1.0)
+    rest = run_episode(Constant(0.0), env, seed=0)  # at rest at the cold angle: no error, no energy
+    assert rest.steps == 100 and rest.rmse_deg < 1e-6 and rest.energy_J == 0.0 and not rest.over_temperature
+    p = env.unwrapped.params
+    hot = run_episode(Constant(5.0), env, seed=0)
+    assert hot.energy_J == pytest.approx(25.0 / p.resistance * 1.0)  # V²/R over 1 s
+    assert hot.peak_T > rest.peak_T and hot.rmse_deg > 0.1

@@ -1,14 +1,17 @@
 """``sma-gym evaluate MODEL``: a saved policy on the benchmark's standard scenarios.
 
-With the benchmark's scenario suite and metrics (``training.scenarios``, ``training.metrics``)
-it evaluates exactly as ``sma-gym benchmark`` does. `run_episode` is the plain episode loop
-(one controller, one env, one seed) used by the observability study and the tests.
+`evaluate_on_scenarios` runs the policy through the scenario suite (``training.scenarios``) with
+the benchmark's env, episode loop and metrics (``training.benchmark``, ``training.metrics``), so
+its rows equal the policy's rows of ``sma-gym benchmark``; ``--compare lqr`` adds classic
+controllers. `run_episode` is the plain episode loop on an env's own task (one controller, one
+env, one seed), used by the observability study and the tests (``--plain``).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -70,14 +73,54 @@ def evaluate_folder(
         env.close()
 
 
+# env keywords that a benchmark scenario sets (the policy's own env keywords keep the rest)
+SCENARIO_KEYS = (
+    "task",
+    "episode_seconds",
+    "params",
+    "measurement_noise_std",
+    "terminate_on_over_temperature",
+)
+
+
+def evaluate_on_scenarios(path: Path, scenarios: list[str], seed: int = 0, scale: float = 1.0, label=None):
+    """The policy in ``path`` through each benchmark scenario, with the benchmark's env, episode
+    loop and metrics; returns ``[(Job, metrics, trajectory dict)]`` as `training.benchmark` does."""
+    import time
+
+    from controllers.policy import PolicyController
+    from training import benchmark
+    from training.scenarios import make_scenario
+
+    controller = PolicyController.load(path)
+    name = label or benchmark.RL_PREFIX + Path(path).name
+    own = {k: v for k, v in controller.spec.env_kwargs.items() if k not in SCENARIO_KEYS}
+    results = []
+    for scenario_name in scenarios:
+        scenario = make_scenario(scenario_name, seed=seed, params=benchmark.nominal_params(), scale=scale)
+        env = benchmark.make_env(scenario, env_id="sma_gym:" + controller.env_id, **own)
+        t0 = time.perf_counter()
+        metrics, traj = benchmark.run_episode(controller, scenario, env, seed=seed)
+        metrics["wall_s"] = time.perf_counter() - t0
+        env.close()
+        results.append((benchmark.Job(name, scenario_name, seed, scale), metrics, traj.as_dict()))
+    return results
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", type=Path, help="a policy folder (holds policy.json)")
-    parser.add_argument("--task", default="steps", help="reference task when no scenario suite is used")
-    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2], help="episode seeds")
-    parser.add_argument("--out", type=Path, help="write the results table (Markdown and CSV) here")
+    parser.add_argument("--scenario", help="comma-separated benchmark scenarios (default: the whole suite)")
     parser.add_argument(
-        "--plain", action="store_true", help="ignore the benchmark's scenario suite: plain episodes of --task"
+        "--compare", help="comma-separated classic controllers to run beside it, e.g. lqr,pid"
     )
+    parser.add_argument("--seed", type=int, default=0, help="scenario and noise seed (default 0)")
+    parser.add_argument("--scale", type=float, default=1.0, help="shorten every scenario by this factor")
+    parser.add_argument("--out", type=Path, help="write the tables (Markdown, CSV, JSON) and plots here")
+    parser.add_argument(
+        "--plain", action="store_true", help="no scenario suite: episodes of the env's --task with --seeds"
+    )
+    parser.add_argument("--task", default="steps", help="with --plain: the env's reference task")
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2], help="with --plain: episode seeds")
 
 
 def _plain(args: argparse.Namespace) -> int:
@@ -110,4 +153,33 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(1)
-    return _plain(args)
+    if args.plain:
+        return _plain(args)
+    return _scenarios(args)
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    from training import benchmark
+    from training.scenarios import scenario_names
+
+    known = scenario_names()
+    scenarios = known if args.scenario is None else [s.strip() for s in args.scenario.split(",") if s.strip()]
+    unknown = [s for s in scenarios if s not in known]
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; expected some of {known}")
+    results = evaluate_on_scenarios(args.model, scenarios, args.seed, args.scale)
+    if args.compare:
+        names = [c.strip() for c in args.compare.split(",") if c.strip()]
+        bad = [c for c in names if c not in benchmark.CLASSIC]
+        if bad:
+            raise ValueError(f"--compare takes classic controllers {benchmark.CLASSIC}, got {bad}")
+        jobs = [benchmark.Job(c, s, args.seed, args.scale) for s in scenarios for c in names]
+        results += benchmark.run_benchmark(jobs, workers=1, progress=lambda line: None)
+    header, rows = benchmark.results_table(results)
+    md = benchmark.markdown(header, rows)
+    print(md)
+    if args.out is not None:
+        command = "sma-gym evaluate " + " ".join(sys.argv[2:])
+        benchmark.write_outputs(results, args.out, plots=True, command=command)
+        print(f"tables and plots in {args.out}/")
+    return 0
