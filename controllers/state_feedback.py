@@ -4,18 +4,31 @@ Design (per branch, per scheduled reference angle θ*): the plant is linearised 
 transformation branch at the rest point of θ* (:mod:`controllers.model`), in the design state
 ``[θ (rad), ω (rad/s), T (°C)]`` (σ eliminated: on a held branch it is an algebraic function
 of θ and T, see :func:`controllers.model.reduce_stress`) and the power ``u = V²`` (V²);
-python-control discretises it with a zero-order hold at the control period (``c2d``), an integrator of the
-angle error ``z_{k+1} = z_k + dt (θ_k − θ*)`` (rad·s) is appended, and the gain K (1×4) comes
-from ``dlqr(..., method='scipy')`` or ``place``. On line, with the estimate x̂ and θ_ref,
+python-control discretises it with a zero-order hold at the control period (``c2d``), an
+integrator of the angle error ``z_{k+1} = z_k + dt (θ_k − θ*)`` (rad·s) is appended, and the
+gain K (1×4) comes from ``dlqr(..., method='scipy')`` or ``place``. On line, with the estimate
+x̂ and θ_ref,
 
-    u = u_hold(θ_ref, branch) − K(θ_ref, branch) · [θ̂ − θ_ref, ω̂, T̂ − T*, z],   V = √clip(u, 0, V_max²)
+    u = u_hold(a) − K(a) · [θ̂ − a, ω̂, T̂ − T*(a) − b, z],   V = √clip(u, 0, u_cap)
 
-where u_hold is the holding power of the quasi-static loop (feed-forward), and K, T* are
-interpolated over the schedule. The branch is "heating" while the arm must rise and "cooling"
-while it must fall, switched with a hysteresis of ``switch_band`` on the error. Anti-windup:
-the integrator runs only inside ``integral_band`` of the reference and never while the output
-sits on a limit in the direction that the error pushes (at V = 0 the wire cools as fast as it
-can, so winding further down there only delays the rise that follows).
+where u_hold is the holding power of the quasi-static loop (feed-forward), K and T* are
+interpolated over the schedule of the present branch, and:
+
+- **branch**: "heating" while the arm must rise, "cooling" while it must fall, switched with a
+  hysteresis of ``switch_band`` on the error (an overshoot inside it is held, not answered by
+  a trip of ≈ 26 °C across the hysteresis);
+- **aim** a = θ_ref − ``approach_margin`` on heating, θ_ref + ``cooling_margin`` on cooling:
+  the proportional part stops short, on the side the arm comes from, because a step past the
+  reference stays there; the integrator closes the gap;
+- **offset** b (°C): where a branch is entered from inside the loop (a minor loop) or the
+  plant is off the model, the model's T* is off by a few °C, which the T-gain (≈ 5 V²/°C)
+  would turn into a large power error; b is learnt (low pass, ``offset_tau``) while the arm
+  moves slowly along its branch, as T̂ − T_model(θ̂ + lag·ω̂);
+- **heating cap** u_cap: inside the transformation band the heating rate is held to
+  ``band_heating_rate`` (°C/s) above the loss, so the arm does not outrun the observer;
+  below the band the wire heats at V_max;
+- **anti-windup**: the integrator stops while the output sits on a limit that the error pushes
+  into (at V = 0 the wire already cools as fast as it can) and outside ``integral_band``.
 """
 
 from __future__ import annotations
@@ -30,6 +43,7 @@ import numpy as np
 from controllers.base import BranchSelector, read_estimate, read_reference, unwrapped_params, voltage_action
 from controllers.model import BRANCHES, branch_curve, linearise, operating_point, reduce_stress
 from sma_gym.params import SMAArmParams
+from sma_gym.statics import holding_voltage
 
 __all__ = ["LQR", "DesignPoint", "PolePlacement", "ScheduledStateFeedback", "design_matrices"]
 
@@ -83,16 +97,35 @@ class ScheduledStateFeedback:
         dt: float,
         state_key: str = "estimate",
         switch_band: float = math.radians(1.5),
-        integral_band: float = math.radians(3.0),
+        integral_band: float = 1.0,
         approach_margin: float = math.radians(0.3),
+        cooling_margin: float = math.radians(1.0),
+        band_heating_rate: float = 5.0,
+        offset_tau: float | None = 0.3,
+        lag: float = 0.12,
     ) -> None:
         checks = (("dt", dt), ("integral_band", integral_band))
         for name, value in checks:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        if not (math.isfinite(approach_margin) and 0 <= approach_margin < switch_band):
-            raise ValueError(f"approach_margin must be in [0, switch_band) rad, got {approach_margin!r}")
-        self.approach_margin = float(approach_margin)
+        for name, value in (("approach_margin", approach_margin), ("cooling_margin", cooling_margin)):
+            if not (math.isfinite(value) and 0 <= value < switch_band):
+                raise ValueError(f"{name} must be in [0, switch_band) rad, got {value!r}")
+        self.approach_margin, self.cooling_margin = float(approach_margin), float(cooling_margin)
+        if not (math.isfinite(band_heating_rate) and band_heating_rate > 0):
+            raise ValueError(f"band_heating_rate must be a finite rate > 0 (°C/s), got {band_heating_rate!r}")
+        self.band_heating_rate = float(band_heating_rate)
+        if offset_tau is not None and not (math.isfinite(offset_tau) and offset_tau > 0):
+            raise ValueError(f"offset_tau must be None or a time constant > 0 (s), got {offset_tau!r}")
+        if not (math.isfinite(lag) and lag >= 0):
+            raise ValueError(f"lag must be a finite time >= 0 (s), got {lag!r}")
+        self.offset_tau, self.lag = offset_tau, float(lag)
+        self.offset_max_rate = math.radians(3.0)  # rad/s
+        # the heating band starts where the branch has made 5 % of its stroke, less 3 °C for T̂'s lag
+        heating = branch_curve(params, "heating")
+        rising = heating.theta >= heating.theta[0] + 0.05 * (heating.theta[-1] - heating.theta[0])
+        self._band_start = float(heating.temperature[np.argmax(rising)]) - 3.0
+        self._heat_gain = params.heat_capacity * params.resistance  # V² per (°C/s)
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.selector = BranchSelector(switch_band)
         self.integral_band = float(integral_band)
@@ -132,6 +165,35 @@ class ScheduledStateFeedback:
         """Clear the integrator and restart on the heating branch (the arm starts cold)."""
         self.integral = 0.0
         self.selector.reset()
+        self._branch_start: float | None = None  # θ̂ (rad) when the present branch was chosen
+        self.offset = 0.0  # °C: the plant's branch minus the model's, learnt while it transforms
+
+    def _learn_offset(self, x: np.ndarray) -> None:
+        """Low-pass T̂ − T_model(θ̂ + lag·ω̂) once the arm has moved 0.5° along the present branch.
+
+        The major loop of the model misplaces minor loops (a branch entered from inside the
+        hysteresis) and a mismatched plant by a few °C, which the T-term of the gain (≈ 5 V²/°C)
+        would turn into a large power error. Only while the arm moves on its branch do T̂ and θ̂
+        lie on the same branch curve; in the hysteresis gap the offset is held.
+        """
+        curve = branch_curve(self.params, self.branch)
+        if self._branch_start is None:
+            self._branch_start = x[0]
+        sign = 1.0 if self.branch == "heating" else -1.0
+        # a branch entered from its own end (cold for heating, hot for cooling) is the major
+        # loop, which the model holds exactly: nothing to learn there
+        end = curve.theta[0] if self.branch == "heating" else curve.theta[-1]
+        if self.offset_tau is None or sign * (self._branch_start - end) < math.radians(1.0):
+            return
+        if sign * (x[0] - self._branch_start) < math.radians(0.5):
+            return
+        if not math.radians(0.3) < sign * x[1] < self.offset_max_rate:
+            return  # at rest the arm may sit in the hysteresis gap; fast, T leads θ by more than the lag
+        t_model = curve.at(x[0] + self.lag * x[1])[0]
+        if curve.slope(t_model) < math.radians(1.0):  # the flat ends: T_model(θ) is ill-conditioned
+            return
+        alpha = self.dt / (self.offset_tau + self.dt)
+        self.offset += alpha * (x[2] - t_model - self.offset)
 
     @property
     def branch(self) -> str:
@@ -143,20 +205,26 @@ class ScheduledStateFeedback:
         ref = read_reference(observation, info)
         error = ref - x[0]
         if self.selector.update(error):
-            self.integral = 0.0
+            self.integral, self.offset, self._branch_start = 0.0, 0.0, None
+        self._learn_offset(x)
         K = self.gain(ref, self.branch)
         # aim the proportional part short of θ_ref, on the side the arm comes from: an overshoot
         # on a branch stays until the wire crosses the hysteresis; the integrator closes the gap
-        aim = ref - self.approach_margin if self.branch == "heating" else ref + self.approach_margin
+        aim = ref - self.approach_margin if self.branch == "heating" else ref + self.cooling_margin
         op = operating_point(self.params, aim, self.branch)
-        dx = np.array([x[0] - aim, x[1], x[2] - op.temperature, self.integral])
+        dx = np.array([x[0] - aim, x[1], x[2] - op.temperature - self.offset, self.integral])
         u = op.power - float(K @ dx)
-        saturated_high, saturated_low = u >= self.u_max, u <= 0.0
+        u_max = self.u_max
+        if x[2] > self._band_start:  # inside the band: cap the heating rate (see the module doc)
+            u_max = min(
+                u_max, holding_voltage(x[2], self.params) ** 2 + self._heat_gain * self.band_heating_rate
+            )
+        saturated_high, saturated_low = u >= u_max, u <= 0.0
         if abs(error) < self.integral_band and not (
             (saturated_high and error > 0) or (saturated_low and error < 0)
         ):
             self.integral -= self.dt * error
-        u = min(max(u, 0.0), self.u_max)
+        u = min(max(u, 0.0), u_max)
         return voltage_action(math.sqrt(u))
 
 

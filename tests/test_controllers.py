@@ -100,15 +100,16 @@ def test_lqr_step_up_full_state_figures(env):
     assert peak_T < T_max
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="EKF-UI's T̂ falls 2-3 °C behind during the fast transformation: "
-    "LQR on the estimate overshoots by ≈ 6° (docs/controllers.md)",
-)
 def test_lqr_step_up_on_ekf_ui_figures(env):
+    """The issue's figures for LQR on the EKF-UI estimate, with the benchmark's observer tuning."""
+    from training.benchmark import OBSERVER_TUNING
+
     c = controllers.LQR.from_env(env)
-    settle, overshoot, steady, peak_T, T_max = _step_up(c, "sma_gym:SMAArmEstimated-v0")
-    assert settle <= 4.0 and overshoot <= 1.5 and steady <= 0.2 and peak_T < T_max
+    settle, overshoot, steady, peak_T, T_max = _step_up(c, "sma_gym:SMAArmEstimated-v0", **OBSERVER_TUNING)
+    assert settle <= 4.0
+    assert overshoot <= 1.5
+    assert steady <= 0.2
+    assert peak_T < T_max
 
 
 def test_sliding_mode_and_pid_step_up_bounded(env):

@@ -31,6 +31,10 @@ HELP = "run every controller (and saved RL policy) on the standard scenarios; wr
 CLASSIC = ("lqr", "pole-placement", "sliding-mode", "pid")
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 RL_PREFIX = "rl-"
+# EKF-UI tuning of the benchmark: the package defaults, except P0_T = 1e-4 °C² instead of 1 °C².
+# Every episode starts at the cold equilibrium, at T_amb; with P0_T = 1 °C² the filter lets T̂
+# absorb the unmodelled transformation and T̂ runs 2-3 °C low in the band (docs/controllers.md).
+OBSERVER_TUNING = {"P0": (1e-4, 1e-4, 1e-4, 1e14)}
 WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
 
 
@@ -65,7 +69,7 @@ def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
         "terminate_on_over_temperature": False,
     }
     if "Estimated" in env_id:
-        kw["observer_params"] = params
+        kw.update(observer_params=params, **OBSERVER_TUNING)
     kw.update(kwargs)
     return gym.make(env_id, **kw)
 
@@ -107,7 +111,7 @@ def build_controller(name: str, scenario):
             "measurement_noise_std": scenario.noise_std,
             "terminate_on_over_temperature": False,
         }
-        if "Estimated" in policy.env_id:
+        if "Estimated" in policy.env_id:  # the policy keeps the observer tuning it was trained with
             overrides["observer_params"] = nominal_params()
         return policy, policy.make_env(**overrides)
     nominal = SMAArmEnv(params=nominal_params())
