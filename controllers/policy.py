@@ -36,7 +36,8 @@ RESCALE_ACTION = "gymnasium.wrappers.RescaleAction"
 KNOWN_WRAPPERS = (ACTION_REPEAT, ORACLE_STATE, ANGLE_HISTORY, RESCALE_ACTION)
 
 
-def _check_count(name: str, value: Any, low: int = 1) -> int:
+def check_count(name: str, value: Any, low: int = 1) -> int:
+    """``value`` as an int, or a ValueError naming ``name`` unless it is an integer >= ``low``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
@@ -59,7 +60,7 @@ class HistoryBuffer:
     """
 
     def __init__(self, length: int) -> None:
-        self.length = _check_count("history length", length)
+        self.length = check_count("history length", length)
         self._angles: deque[float] = deque(maxlen=self.length)
         self._volts: deque[float] = deque(maxlen=self.length)
 
@@ -202,7 +203,7 @@ class PolicyController:
                 if after_repeat:
                     raise ValueError("the wrapper chain holds ActionRepeat twice")
                 after_repeat = True
-                self.repeat = _check_count("ActionRepeat repeat", kwargs.get("repeat", 1))
+                self.repeat = check_count("ActionRepeat repeat", kwargs.get("repeat", 1))
             elif name == ORACLE_STATE:
                 stage.append(_Oracle())
             elif name == ANGLE_HISTORY:

@@ -10,21 +10,13 @@ Only numpy and gymnasium are imported here (no torch, no SB3).
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controllers.policy import HistoryBuffer, oracle_observation
+from controllers.policy import HistoryBuffer, check_count, oracle_observation
 
 __all__ = ["ActionRepeat", "AngleHistory", "HistoryBuffer", "OracleState", "oracle_observation"]
-
-
-def _check_count(name: str, value: Any, low: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 class ActionRepeat(gym.Wrapper):
@@ -36,7 +28,7 @@ class ActionRepeat(gym.Wrapper):
 
     def __init__(self, env: gym.Env, repeat: int = 1) -> None:
         super().__init__(env)
-        self.repeat = _check_count("repeat", repeat)
+        self.repeat = check_count("repeat", repeat)
 
     def step(self, action):
         total = 0.0
