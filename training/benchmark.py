@@ -19,7 +19,6 @@ import io
 import json
 import math
 import os
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -266,6 +265,9 @@ def atomic_write(path: Path, data: str | bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -338,6 +340,11 @@ def machine_description() -> str:
     import platform
 
     cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
@@ -363,6 +370,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-rl", action="store_true", help="skip saved RL policies")
 
 
+def command_line(args: argparse.Namespace) -> str:
+    """The ``sma-gym benchmark`` command that gives ``args`` (for the results' header)."""
+    parts = ["sma-gym benchmark"]
+    for flag, value, default in (
+        ("--scenario", args.scenario, None),
+        ("--controller", args.controller, None),
+        ("--out", str(args.out), "results/benchmark"),
+        ("--seed", args.seed, 0),
+        ("--jobs", args.jobs, 2),
+        ("--scale", args.scale, 1.0),
+    ):
+        if value != default:
+            parts += [flag, str(value)]
+    parts += [flag for flag, on in (("--no-plots", args.no_plots), ("--no-rl", args.no_rl)) if on]
+    return " ".join(parts)
+
+
 def run(args: argparse.Namespace) -> int:
     from training.scenarios import scenario_names
 
@@ -385,7 +409,7 @@ def run(args: argparse.Namespace) -> int:
     )
     t0 = time.perf_counter()
     results = run_benchmark(jobs, workers=args.jobs)
-    command = "sma-gym benchmark " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else "sma-gym benchmark"
+    command = command_line(args)
     md = write_outputs(
         results, args.out, plots=not args.no_plots, machine=machine_description(), command=command
     )
