@@ -57,7 +57,7 @@ def test_benchmark_end_to_end_parallel_equals_serial(tmp_path):
         assert np.isfinite(traj["theta"]).all() and m["time_over_T_max_s"] == 0.0
         assert m["rmse_deg"] > 0 and "observer_rmse_theta_deg" in m
     md = write_outputs(parallel, tmp_path, plots=True)
-    assert "| step-up | lqr |" in md
+    assert "| step-up | lqr |" in md and "| staircase | pid |" in md
     for name in ("results.md", "results.csv", "results.json", "step-up.png", "staircase.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert not list(tmp_path.glob(".*"))  # no temporary files left
@@ -68,3 +68,18 @@ def test_cli_has_benchmark():
 
     args = build_parser().parse_args(["benchmark", "--scenario", "step-up", "--controller", "pid"])
     assert args.scenario == "step-up" and args.jobs == 2
+
+
+def test_run_without_policies_prints_a_note(tmp_path, monkeypatch, capsys):
+    from training import benchmark
+    from training.cli import build_parser
+
+    monkeypatch.setattr(benchmark, "POLICY_DIR", tmp_path / "no-policies")
+    argv = ["benchmark", "--scenario", "step-up", "--controller", "pid", "--scale", "0.2", "--jobs", "1"]
+    args = build_parser().parse_args([*argv, "--out", str(tmp_path / "out"), "--no-plots"])
+    assert benchmark.run(args) == 0
+    out = capsys.readouterr().out
+    assert "no saved RL policies" in out and "| step-up | pid |" in out
+    assert (tmp_path / "out" / "results.md").read_text().startswith("Command: `sma-gym benchmark --scenario")
+    with pytest.raises(SystemExit, match="unknown controller"):
+        benchmark.run(build_parser().parse_args([*argv[:3], "--controller", "rl-none"]))

@@ -34,17 +34,28 @@ RL_PREFIX = "rl-"
 # Every episode starts at the cold equilibrium, at T_amb; with P0_T = 1 °C² the filter lets T̂
 # absorb the unmodelled transformation and T̂ runs 2-3 °C low in the band (docs/controllers.md).
 OBSERVER_TUNING = {"P0": (1e-4, 1e-4, 1e-4, 1e14)}
-WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
+WORST_BOUNDED_DEG = 45.0
+# env keywords that a scenario sets; a policy's other env keywords (its own observer tuning, ...) stay
+SCENARIO_KEYS = (
+    "task",
+    "episode_seconds",
+    "params",
+    "measurement_noise_std",
+    "terminate_on_over_temperature",
+)  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
 
 
 @dataclass(frozen=True)
 class Job:
-    """One benchmark run: controller name, scenario name, seed, time scale of the scenario."""
+    """One benchmark run: controller name, scenario name, seed, time scale of the scenario, and
+    whether the classic controllers' EKF-UI runs with the package's default tuning instead of
+    ``OBSERVER_TUNING``."""
 
     controller: str
     scenario: str
     seed: int = 0
     scale: float = 1.0
+    default_observer: bool = False
 
 
 def nominal_params():
@@ -53,8 +64,9 @@ def nominal_params():
     return SMAArmParams()
 
 
-def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
-    """The env of a scenario: its plant, noise and length, the observer on the nominal model."""
+def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", default_observer: bool = False, **kwargs):
+    """The env of a scenario: its plant, noise and length, the observer on the nominal model
+    (tuned with ``OBSERVER_TUNING`` unless ``default_observer``)."""
     import gymnasium as gym
 
     import sma_gym  # noqa: F401 - registers the ids
@@ -68,13 +80,17 @@ def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
         "terminate_on_over_temperature": False,
     }
     if "Estimated" in env_id:
-        kw.update(observer_params=params, **OBSERVER_TUNING)
+        kw["observer_params"] = params
+        if not default_observer:
+            kw.update(OBSERVER_TUNING)
     kw.update(kwargs)
     return gym.make(env_id, **kw)
 
 
-def policy_folders(root: Path = POLICY_DIR) -> dict[str, Path]:
-    """``{"rl-<name>": folder}`` of every saved policy (a folder with policy.json) under ``root``."""
+def policy_folders(root: Path | None = None) -> dict[str, Path]:
+    """``{"rl-<name>": folder}`` of every saved policy (a folder with policy.json) under ``root``
+    (default ``POLICY_DIR``)."""
+    root = POLICY_DIR if root is None else root
     if not root.is_dir():
         return {}
     return {RL_PREFIX + p.parent.name: p.parent for p in sorted(root.glob("*/policy.json"))}
@@ -90,7 +106,7 @@ def rl_available() -> str | None:
     return None
 
 
-def build_controller(name: str, scenario):
+def build_controller(name: str, scenario, default_observer: bool = False):
     """(controller, env) for a job: the controller designed on the nominal model."""
     import controllers
     from sma_gym.env import SMAArmEnv
@@ -103,16 +119,10 @@ def build_controller(name: str, scenario):
 
         torch.set_num_threads(1)
         policy = controllers.PolicyController.load(folder)
-        overrides = {
-            "task": "hold",
-            "episode_seconds": scenario.seconds,
-            "params": nominal_params().replace(**scenario.plant),
-            "measurement_noise_std": scenario.noise_std,
-            "terminate_on_over_temperature": False,
-        }
-        if "Estimated" in policy.env_id:  # the policy keeps the observer tuning it was trained with
-            overrides["observer_params"] = nominal_params()
-        return policy, policy.make_env(**overrides)
+        # the policy's own env keywords stay, except those a scenario sets (as `sma-gym evaluate`)
+        own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in SCENARIO_KEYS}
+        env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
+        return policy, make_env(scenario, env_id=env_id, default_observer=default_observer, **own)
     nominal = SMAArmEnv(params=nominal_params())
     builders = {
         "lqr": lambda: controllers.LQR.from_env(nominal),
@@ -122,7 +132,7 @@ def build_controller(name: str, scenario):
     }
     if name not in builders:
         raise ValueError(f"unknown controller {name!r}; expected one of {CLASSIC} or {RL_PREFIX}<policy>")
-    return builders[name](), make_env(scenario)
+    return builders[name](), make_env(scenario, default_observer=default_observer)
 
 
 def run_episode(controller, scenario, env=None, seed: int = 0):
@@ -177,7 +187,7 @@ def _run_job(job: Job):
     from training.scenarios import make_scenario
 
     scenario = make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
-    controller, env = build_controller(job.controller, scenario)
+    controller, env = build_controller(job.controller, scenario, job.default_observer)
     t0 = time.perf_counter()
     metrics, traj = run_episode(controller, scenario, env, seed=job.seed)
     metrics["wall_s"] = time.perf_counter() - t0
@@ -368,6 +378,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scale", type=float, default=1.0, help="shorten every scenario by this factor")
     parser.add_argument("--no-plots", action="store_true", help="skip the per-scenario plots")
     parser.add_argument("--no-rl", action="store_true", help="skip saved RL policies")
+    parser.add_argument(
+        "--default-observer",
+        action="store_true",
+        help="run EKF-UI with the package's default tuning (P0_T = 1 °C²) instead of the benchmark's",
+    )
 
 
 def command_line(args: argparse.Namespace) -> str:
@@ -383,7 +398,12 @@ def command_line(args: argparse.Namespace) -> str:
     ):
         if value != default:
             parts += [flag, str(value)]
-    parts += [flag for flag, on in (("--no-plots", args.no_plots), ("--no-rl", args.no_rl)) if on]
+    flags = (
+        ("--no-plots", args.no_plots),
+        ("--no-rl", args.no_rl),
+        ("--default-observer", args.default_observer),
+    )
+    parts += [flag for flag, on in flags if on]
     return " ".join(parts)
 
 
@@ -402,7 +422,7 @@ def run(args: argparse.Namespace) -> int:
             known += list(policies)
     controllers_ = _names(args.controller, known, "controller(s)")
     scenarios = _names(args.scenario, scenario_names(), "scenario(s)")
-    jobs = [Job(c, s, args.seed, args.scale) for s in scenarios for c in controllers_]
+    jobs = [Job(c, s, args.seed, args.scale, args.default_observer) for s in scenarios for c in controllers_]
     print(
         f"sma-gym benchmark: {len(controllers_)} controllers × {len(scenarios)} scenarios, "
         f"{args.jobs} processes"
