@@ -163,13 +163,39 @@ _reward_value = _jit(reward_value)
 
 
 @_jit
-def step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags):
+def observe_env(i, x, noise, k, ref_values, limits, noise_std, obs, ref_now):
+    """The scalar env's observation of arm ``i`` at its step ``k[i]``, into ``obs[i]`` (float32
+    ``[θ + noise_std·w, θ_ref]`` clipped to [−π, π]) and ``ref_now[i]`` (θ_ref, rad, float64).
+
+    ``noise[i]`` holds two blocks of NOISE_CHUNK standard normal draws: step k reads draw
+    k mod NOISE_CHUNK of block (k // NOISE_CHUNK) mod 2 (the caller refills the other block).
+    Clipping before the float32 cast gives the same float32 as the scalar env's clip after it.
+    """
+    chunk = noise.shape[1] // 2
+    kk = k[i]
+    theta = x[i, 0] + noise_std * noise[i, ((kk // chunk) % 2) * chunk + kk % chunk]
+    ref = ref_values[i, min(kk, int(limits[i, 2]))]
+    ref_now[i] = ref
+    obs[i, 0] = min(max(theta, -math.pi), math.pi)
+    obs[i, 1] = min(max(ref, -math.pi), math.pi)
+
+
+@_jit
+def observe_rows(rows, x, noise, k, ref_values, limits, noise_std, obs, ref_now):
+    """:func:`observe_env` for the arms ``rows`` (after resets)."""
+    for i in rows:
+        observe_env(i, x, noise, k, ref_values, limits, noise_std, obs, ref_now)
+
+
+@_jit
+def step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std, out,
+             flags, obs, ref_now):  # fmt: skip
     """Step arm ``i`` of a batch by one control period, in place (the body of `step_batch`).
 
     Runs the scalar :func:`advance` on row i, then the env's bookkeeping: step counter ``k``,
-    ``out[i] = [mean ξ̇ (1/s), reward]``, ``flags[i] = [finite, terminated, truncated]``. Rows
-    with ``active[i]`` False are left alone (flags [True, False, False]).
-    ``limits[i] = [V_max (V), T_max (°C), max_steps]``.
+    ``out[i] = [mean ξ̇ (1/s), reward]``, ``flags[i] = [finite, terminated, truncated]`` and the
+    observation (:func:`observe_env`). Rows with ``active[i]`` False are left alone (flags
+    [True, False, False]). ``limits[i] = [V_max (V), T_max (°C), max_steps]``.
     """
     if not active[i]:
         flags[i, 0], flags[i, 1], flags[i, 2] = True, False, False
@@ -189,21 +215,27 @@ def step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, ter
     flags[i, 0] = finite
     flags[i, 1] = terminated
     flags[i, 2] = k[i] >= max_steps
+    observe_env(i, x, noise, k, ref_values, limits, noise_std, obs, ref_now)
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-def step_batch(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags):
+def step_batch(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std, out,
+               flags, obs, ref_now):  # fmt: skip
     """:func:`step_env` for every arm of the batch, spread over the cores (``numba.prange``).
 
     Shapes: x (N, 5), mem (N, 2), V (N,) volts, active (N,) bool, core (N, N_CORE), limits (N, 3),
-    ref_values (N, max_steps + 1) rad, k (N,) int64, w (N_WEIGHTS,), out (N, 2), flags (N, 3) bool.
+    ref_values (N, max_steps + 1) rad, k (N,) int64, w (N_WEIGHTS,), noise (N, 2 NOISE_CHUNK),
+    out (N, 2), flags (N, 3) bool, obs (N, 2) float32, ref_now (N,).
     """
     for i in numba.prange(x.shape[0]):
-        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags)
+        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std,
+                 out, flags, obs, ref_now)  # fmt: skip
 
 
 @_jit
-def step_batch_serial(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags):
+def step_batch_serial(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise,
+                      noise_std, out, flags, obs, ref_now):  # fmt: skip
     """:func:`step_batch` on one core: cheaper for small batches (no thread start-up)."""
     for i in range(x.shape[0]):
-        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, out, flags)
+        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std,
+                 out, flags, obs, ref_now)  # fmt: skip

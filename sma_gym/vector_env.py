@@ -109,7 +109,9 @@ class SMAArmVectorEnv(VectorEnv):
         self._limits = np.tile([s.params.V_max, s.params.T_max, float(s.max_steps)], (n, 1))
         self._ref_values = np.zeros((n, s.max_steps + 1))
         self._noise_rngs: list[np.random.Generator | None] = [None] * n
-        self._noise = np.zeros((n, NOISE_CHUNK))
+        self._noise = np.zeros((n, 2 * NOISE_CHUNK))  # two blocks: see physics.observe_env
+        self._obs = np.zeros((n, 2), dtype=np.float32)  # the observations of the present step
+        self._ref_now = np.zeros(n)  # θ_ref of the present step (rad)
         self._k = np.zeros(n, dtype=np.int64)
         self._voltage = np.zeros(n)
         self._out = np.zeros((n, 2))  # [mean ξ̇, reward]
@@ -175,6 +177,7 @@ class SMAArmVectorEnv(VectorEnv):
             if seeds[i] is not None:
                 self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
             self._reset_arm(int(i), options)
+        self._observe(rows)
         self._after_resets(rows)
         self._all_started = bool(self._started.all())
         obs = self._observations()
@@ -192,7 +195,8 @@ class SMAArmVectorEnv(VectorEnv):
         self._x[i], self._mem[i] = ep.state, ep.memories
         self._ref_values[i] = ep.ref_values
         self._noise_rngs[i] = ep.noise_rng
-        self._noise[i] = ep.noise_rng.standard_normal(NOISE_CHUNK)
+        self._noise[i, :NOISE_CHUNK] = ep.noise_rng.standard_normal(NOISE_CHUNK)
+        self._noise[i, NOISE_CHUNK:] = ep.noise_rng.standard_normal(NOISE_CHUNK)
         self._k[i] = 0
         self._voltage[i] = 0.0
         self._out[i] = 0.0
@@ -222,7 +226,8 @@ class SMAArmVectorEnv(VectorEnv):
         self._kernel(
             self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
             self._limits, self._ref_values, self._k, self._weights,
-            self.settings.terminate_on_over_temperature, self._out, self._flags,
+            self.settings.terminate_on_over_temperature, self._noise, self.settings.measurement_noise_std,
+            self._out, self._flags, self._obs, self._ref_now,
         )  # fmt: skip
         if not self._flags[:, 0].all():
             i = int(np.flatnonzero(~self._flags[:, 0])[0])
@@ -244,6 +249,7 @@ class SMAArmVectorEnv(VectorEnv):
             rows = np.flatnonzero(starting)
             for i in rows:
                 self._reset_arm(int(i), {})
+            self._observe(rows)
             self._after_resets(rows)
         self._ended = ended if mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, bool)
         if restart is not self._no_one:
@@ -286,29 +292,24 @@ class SMAArmVectorEnv(VectorEnv):
         return np.minimum(np.maximum(v, 0.0), self._limits[:, 0])
 
     def _refresh_noise(self, stepped: np.ndarray) -> None:
-        """Draw the next noise block of every stepped arm whose step count is a multiple of it."""
+        """Refill, for every stepped arm that has just entered a new noise block, the other block
+        with the next NOISE_CHUNK draws of its noise stream (the block after this one)."""
         due = stepped & (self._k % NOISE_CHUNK == 0)
         if due.any():
             for i in np.flatnonzero(due):
-                self._noise[i] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
+                start = (int(self._k[i]) // NOISE_CHUNK + 1) % 2 * NOISE_CHUNK
+                self._noise[i, start : start + NOISE_CHUNK] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
 
-    def _current_reference(self, rows: np.ndarray | None = None) -> np.ndarray:
-        if rows is None:
-            return self._ref_values[self._rows, np.minimum(self._k, self.max_steps)]
-        return self._ref_values[rows, np.minimum(self._k[rows], self.max_steps)]
+    def _observe(self, rows: np.ndarray) -> None:
+        """The observations of the arms ``rows`` at their present step (after resets)."""
+        physics.observe_rows(
+            rows, self._x, self._noise, self._k, self._ref_values, self._limits,
+            self.settings.measurement_noise_std, self._obs, self._ref_now,
+        )  # fmt: skip
 
     def _plant_observations(self, rows: np.ndarray | None = None) -> np.ndarray:
-        """The scalar env's observation [θ_measured, θ_ref] (float32) of the arms ``rows`` (all)."""
-        if rows is None:
-            obs = np.empty((self.num_envs, 2), dtype=np.float32)
-            noise = self._noise[self._rows, self._k % NOISE_CHUNK]
-            obs[:, 0] = self._x[:, 0] + self.settings.measurement_noise_std * noise
-        else:
-            obs = np.empty((len(rows), 2), dtype=np.float32)
-            noise = self._noise[rows, self._k[rows] % NOISE_CHUNK]
-            obs[:, 0] = self._x[rows, 0] + self.settings.measurement_noise_std * noise
-        obs[:, 1] = self._current_reference(rows)
-        return np.clip(obs, -np.pi, np.pi, out=obs)
+        """The scalar env's observations [θ_measured, θ_ref] (float32) of the arms ``rows`` (all)."""
+        return self._obs.copy() if rows is None else self._obs[rows]
 
     def _observations(self) -> np.ndarray:
         return self._plant_observations()
@@ -317,7 +318,7 @@ class SMAArmVectorEnv(VectorEnv):
         info = {
             "state": self._x.copy(),
             "martensite_rate": self._out[:, 0].copy(),
-            "reference": self._current_reference(),
+            "reference": self._ref_now.copy(),
             "voltage": self._voltage.copy(),
             "time": self._k * self.dt,
             "over_temperature": self._x[:, 2] > self._limits[:, 1],
@@ -333,7 +334,7 @@ class SMAArmVectorEnv(VectorEnv):
             return None
         from sma_gym.render import render_arm
 
-        ref = self._current_reference()
+        ref = self._ref_now
         return tuple(
             render_arm(self._x[i, 0], float(ref[i]), self._x[i, 2], self.episode_params[i])
             for i in range(self.num_envs)

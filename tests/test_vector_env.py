@@ -67,19 +67,29 @@ def test_equals_sync_vector_env_across_autoresets(n):
     assert run_pair(native, sync, 300) >= 4 * n
 
 
-def test_equals_sync_with_terminations_and_noise_blocks():
-    # T_max = 60 °C ends episodes early (terminated, with the termination penalty); 600 steps
-    # cross two measurement-noise blocks of 256 steps.
+def test_equals_sync_with_terminations():
+    # T_max = 60 °C ends episodes early (terminated, with the termination penalty).
     native, sync = make_pair(4, AutoresetMode.NEXT_STEP, params={"T_max": 60.0}, task="steps")
     rng = np.random.default_rng(3)
     assert_same(native.reset(seed=11), sync.reset(seed=11))
     terminated = 0
-    for _ in range(600):
+    for _ in range(300):
         actions = rng.uniform(0.0, 5.0, size=(4, 1)).astype(np.float32)
         a, b = native.step(actions), sync.step(actions)
         assert_same(a, b)
         terminated += int(a[2].sum())
     assert terminated > 0
+
+
+def test_equals_sync_across_measurement_noise_blocks():
+    # 1100 steps of one episode cross four blocks of NOISE_CHUNK = 256 noise draws.
+    native, sync = make_pair(2, AutoresetMode.NEXT_STEP, measurement_noise_std=0.05)
+    assert_same(native.reset(seed=5), sync.reset(seed=5))
+    actions = np.full((2, 1), 1.5, dtype=np.float32)
+    for _ in range(1100):
+        out = native.step(actions)
+        assert_same(out, sync.step(actions))
+    assert out[4]["time"][0] == pytest.approx(11.0) and not (out[2] | out[3]).any()
 
 
 def test_same_step_autoreset_equals_sync():
