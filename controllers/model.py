@@ -26,6 +26,7 @@ __all__ = [
     "BRANCHES",
     "OperatingPoint",
     "branch_curve",
+    "heating_band_start",
     "linearise",
     "operating_point",
     "reduce_stress",
@@ -97,6 +98,13 @@ def branch_curve(params: SMAArmParams, branch: str) -> BranchCurve:
     if theta.size < 10:
         raise ValueError(f"the {branch} branch of the quasi-static loop has no stroke for {params}")
     return BranchCurve(theta, temp, sigma, xi)
+
+
+def heating_band_start(params: SMAArmParams, fraction: float = 0.05) -> float:
+    """T (°C) where the heating branch of the major loop has made ``fraction`` of its stroke."""
+    curve = branch_curve(params, "heating")
+    rising = curve.theta >= curve.theta[0] + fraction * (curve.theta[-1] - curve.theta[0])
+    return float(curve.temperature[np.argmax(rising)])
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,11 @@ the law makes ṡ = −η sat(s/Φ):
 
 where u_hold(T̂) is the power that holds the estimated temperature (the convective loss, from
 :func:`sma_gym.statics.holding_voltage`) and g' the slope of the branch of the quasi-static loop
-(:mod:`controllers.model`), floored at ``min_slope`` outside the band, so the law heats at full
-power below the band and lets the wire cool at V = 0 when it must fall. The branch follows the
+(:mod:`controllers.model`), floored at ``min_slope`` (1°/°C, a third of the band's slope: a
+smaller floor makes the gain so large where T̂ is off the band, as under model mismatch, that
+the voltage chatters). While the arm must rise, the wire is below the band and s is outside the
+boundary layer, the law heats at V_max (nothing moves there yet); it lets the wire cool at V = 0
+when the arm must fall. The branch follows the
 error with the same hysteresis as the state-feedback laws; the integral term (λ, small) takes
 out the offset of a wrong loss model and stops while the output sits on a limit.
 """
@@ -29,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import BranchSelector, read_estimate, read_reference, unwrapped_params, voltage_action
-from controllers.model import branch_curve
+from controllers.model import branch_curve, heating_band_start
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import holding_voltage
 
@@ -52,7 +55,7 @@ class SlidingMode:
         boundary: float = 0.05,
         lag: float = 0.12,
         lam: float = 0.5,
-        min_slope: float = math.radians(0.05),
+        min_slope: float = math.radians(1.0),
         switch_band: float = math.radians(1.5),
         state_key: str = "estimate",
     ) -> None:
@@ -65,6 +68,7 @@ class SlidingMode:
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.eta, self.boundary, self.lag, self.lam = float(eta), float(boundary), float(lag), float(lam)
         self.min_slope = float(min_slope)
+        self._band_start = heating_band_start(params) - 3.0  # °C, less 3 °C for T̂'s lag
         self.selector = BranchSelector(switch_band)
         self.u_max = params.V_max**2
         self._gain = params.heat_capacity * params.resistance  # V² per (°C/s)
@@ -96,6 +100,8 @@ class SlidingMode:
         sat = min(max(s / self.boundary, -1.0), 1.0)
         wanted = ref_rate + self.lam * error + self.eta * sat  # d/dt(θ + lag ω), rad/s
         u = holding_voltage(x[2], self.params) ** 2 + self._gain * wanted / slope
+        if self.selector.branch == "heating" and s > self.boundary and x[2] < self._band_start:
+            u = self.u_max  # reaching, below the band: nothing moves yet, heat at full power
         if abs(error) < self.boundary and not ((u >= self.u_max and error > 0) or (u <= 0 and error < 0)):
             self.integral += self.dt * error
         return voltage_action(math.sqrt(min(max(u, 0.0), self.u_max)))

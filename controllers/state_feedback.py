@@ -41,7 +41,14 @@ from typing import Any
 import numpy as np
 
 from controllers.base import BranchSelector, read_estimate, read_reference, unwrapped_params, voltage_action
-from controllers.model import BRANCHES, branch_curve, linearise, operating_point, reduce_stress
+from controllers.model import (
+    BRANCHES,
+    branch_curve,
+    heating_band_start,
+    linearise,
+    operating_point,
+    reduce_stress,
+)
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import holding_voltage
 
@@ -122,9 +129,7 @@ class ScheduledStateFeedback:
         self.offset_tau, self.lag = offset_tau, float(lag)
         self.offset_max_rate = math.radians(3.0)  # rad/s
         # the heating band starts where the branch has made 5 % of its stroke, less 3 °C for T̂'s lag
-        heating = branch_curve(params, "heating")
-        rising = heating.theta >= heating.theta[0] + 0.05 * (heating.theta[-1] - heating.theta[0])
-        self._band_start = float(heating.temperature[np.argmax(rising)]) - 3.0
+        self._band_start = heating_band_start(params) - 3.0
         self._heat_gain = params.heat_capacity * params.resistance  # V² per (°C/s)
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.selector = BranchSelector(switch_band)
