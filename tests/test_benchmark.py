@@ -58,6 +58,7 @@ def test_benchmark_end_to_end_parallel_equals_serial(tmp_path):
         assert m["rmse_deg"] > 0 and "observer_rmse_theta_deg" in m
     md = write_outputs(parallel, tmp_path, plots=True)
     assert "| step-up | lqr |" in md and "| staircase | pid |" in md
+    assert "Infinity" not in (tmp_path / "results.json").read_text()
     for name in ("results.md", "results.csv", "results.json", "step-up.png", "staircase.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert not list(tmp_path.glob(".*"))  # no temporary files left

@@ -330,7 +330,7 @@ def write_outputs(results, out: Path, plots: bool = True, machine: str = "", com
         {"controller": j.controller, "scenario": j.scenario, "seed": j.seed, "scale": j.scale, "metrics": m}
         for j, m, _ in results
     ]
-    atomic_write(out / "results.json", json.dumps(payload, indent=1, default=_json_default))
+    atomic_write(out / "results.json", json.dumps(_jsonable(payload), indent=1, allow_nan=False))
     if plots:
         by_scenario: dict[str, list] = {}
         for j, _, traj in results:
@@ -340,10 +340,16 @@ def write_outputs(results, out: Path, plots: bool = True, machine: str = "", com
     return md
 
 
-def _json_default(x):
-    if isinstance(x, float) and math.isinf(x):
-        return "inf"
-    return float(x)
+def _jsonable(x):
+    """``x`` with numpy numbers as floats and ±inf (a step that never settled) as "inf"/"-inf"."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (str, bool, int)) or x is None:
+        return x
+    x = float(x)
+    return x if math.isfinite(x) else ("inf" if x > 0 else "-inf")
 
 
 def machine_description() -> str:
