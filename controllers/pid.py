@@ -50,6 +50,12 @@ class PID:
         base = env.unwrapped
         return cls(kp, ki, kd, base.dt, v_max=base.params.V_max, **kwargs)
 
+    def linear_gain(self, voltage: float) -> np.ndarray:
+        """K (4,) of the law near a rest point held at ``voltage`` (V), in the power u = V²:
+        du = 2V dV = −K · [θ − θ*, ω, T − T*, z], z = ∫(θ − θ*) dt; the derivative filter is
+        taken as exact (ė = −ω). For stability checks on the linearisation."""
+        return 2.0 * voltage * np.array([self.kp, self.kd, 0.0, self.ki])
+
     def reset(self, seed: int | None = None) -> None:
         """Clear the integrator and the derivative filter."""
         self.integral = 0.0

@@ -79,6 +79,18 @@ class SlidingMode:
         """Build from ``env.unwrapped.params`` and the env's control period."""
         return cls(unwrapped_params(env), float(env.unwrapped.dt), **kwargs)
 
+    def linear_gain(self, op) -> np.ndarray:
+        """K (4,) of the law inside its boundary layer near the rest point ``op``
+        (a `controllers.model.OperatingPoint`): du = −K · [θ − θ*, ω, T − T*, z], z = ∫(θ − θ*) dt,
+        u = V², for stability checks on the linearisation."""
+        slope = max(branch_curve(self.params, op.branch).slope(op.temperature), self.min_slope)
+        c = self._gain / slope
+        dT = 1e-4
+        hold = [holding_voltage(op.temperature + s * dT, self.params) ** 2 for s in (1.0, -1.0)]
+        loss_slope = (hold[0] - hold[1]) / (2 * dT)
+        k = self.eta / self.boundary
+        return np.array([c * (self.lam + k), c * k * self.lag, -loss_slope, c * k * self.lam])
+
     def reset(self, seed: int | None = None) -> None:
         """Clear the integral and the reference-rate memory; back to the heating branch."""
         self.integral = 0.0

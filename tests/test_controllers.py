@@ -47,6 +47,34 @@ def test_closed_loop_on_linearisation_is_stable(name, request):
         )
 
 
+def test_pid_and_sliding_mode_closed_loops_on_linearisation_are_stable(env, lqr):
+    pid, smc = controllers.PID.from_env(env), controllers.SlidingMode.from_env(env)
+    for d in lqr.designs:
+        op = operating_point(env.params, d.theta, d.branch)
+        for K in (pid.linear_gain(op.voltage), smc.linear_gain(op)):
+            assert np.abs(np.linalg.eigvals(d.Phi - d.Gamma @ K[None, :])).max() < 1.0, (d.branch, d.theta)
+
+
+def test_sliding_mode_linear_gain_matches_its_law(env):
+    smc = controllers.SlidingMode.from_env(env)
+    op = operating_point(env.params, 0.0, "heating")
+    K = smc.linear_gain(op)
+
+    def power(dtheta=0.0, omega=0.0, dT=0.0):
+        smc.reset()
+        smc.act(
+            np.zeros(6), {"estimate": np.array([0.0, 0.0, op.temperature, op.sigma, 0.0]), "reference": 0.0}
+        )
+        smc.integral = 0.0
+        est = np.array([dtheta, omega, op.temperature + dT, op.sigma, 0.0])
+        return float(smc.act(np.zeros(6), {"estimate": est, "reference": 0.0})[0]) ** 2
+
+    h = 1e-4
+    assert (power(dtheta=h) - power(dtheta=-h)) / (2 * h) == pytest.approx(-K[0], rel=1e-3)
+    assert (power(omega=h) - power(omega=-h)) / (2 * h) == pytest.approx(-K[1], rel=1e-3)
+    assert (power(dT=1e-3) - power(dT=-1e-3)) / 2e-3 == pytest.approx(-K[2], rel=0.05, abs=1e-3)
+
+
 def test_gains_match_python_control(lqr, pole_placement):
     import control
 
