@@ -84,3 +84,18 @@ def test_run_without_policies_prints_a_note(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "out" / "results.md").read_text().startswith("Command: `sma-gym benchmark --scenario")
     with pytest.raises(SystemExit, match="unknown controller"):
         benchmark.run(build_parser().parse_args([*argv[:3], "--controller", "rl-none"]))
+
+
+@pytest.mark.slow
+def test_full_suite_every_classic_controller_bounded_and_below_T_max():
+    """The issue's safety figure on the whole default suite (≈ 30 s on 2 cores)."""
+    from training.benchmark import CLASSIC
+
+    jobs = [Job(c, s) for s in scenario_names() for c in CLASSIC]
+    for job, m, traj in run_benchmark(jobs, workers=2, progress=lambda line: None):
+        assert m["time_over_T_max_s"] == 0.0 and m["peak_T_C"] < 100.0, job
+        assert m["max_abs_error_deg"] < 45.0 and np.isfinite(traj["voltage"]).all(), job
+        assert "unbounded" not in m["status"] and "over T_max" not in m["status"], job
+    by = {(j.controller, j.scenario): m for j, m, _ in run_benchmark([Job("lqr", "step-up")], workers=1)}
+    m = by[("lqr", "step-up")]
+    assert m["settle_05_s"] <= 4.0 and m["overshoot_deg"] <= 1.5 and m["steady_error_deg"] <= 0.2
