@@ -332,7 +332,8 @@ def markdown(results: dict) -> str:
             lines.append(
                 f"| {label} | {n} | {row['native_env_steps_per_s']:,.0f} "
                 f"| {row['sync_env_steps_per_s']:,.0f} | {row['native_vs_sync']:.1f}× "
-                f"| {row['idle_cores_native_env_steps_per_s']:,.0f} | {row['idle_cores_native_vs_sync']:.1f}× |"
+                f"| {row['idle_cores_native_env_steps_per_s']:,.0f} "
+                f"| {row['idle_cores_native_vs_sync']:.1f}× |"
             )
     lines += [
         "",
@@ -379,6 +380,18 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+MARKERS = ("<!-- bench_speed results -->\n", "<!-- /bench_speed results -->")
+
+
+def update_doc(path: Path, table: str) -> None:
+    """Replace the text between the ``MARKERS`` of ``path`` by ``table`` (atomically)."""
+    text = path.read_text()
+    start, end = text.find(MARKERS[0]), text.find(MARKERS[1])
+    if start < 0 or end < start:
+        raise ValueError(f"{path} has no {MARKERS[0].strip()} ... {MARKERS[1]} block to update")
+    write_atomic(path, text[: start + len(MARKERS[0])] + table + text[end:])
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -393,6 +406,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--skip-fresh", action="store_true")
     parser.add_argument("--quick", action="store_true", help="a small run (tests): few steps, N = 1, 64")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument(
+        "--update-doc",
+        type=Path,
+        action="append",
+        default=[],
+        help="a Markdown file whose text between the bench_speed marker comments becomes the new table",
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.repeats, args.scalar_steps, args.sizes = 2, 500, [1, 64]
@@ -422,6 +442,8 @@ def main(argv: list[str] | None = None) -> dict:
     text = markdown(results)
     write_atomic(args.out.with_suffix(".json"), json.dumps(results, indent=2) + "\n")
     write_atomic(args.out.with_suffix(".md"), text)
+    for doc in args.update_doc:
+        update_doc(doc, text)
     print(text, end="")
     return results
 

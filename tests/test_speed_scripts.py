@@ -19,8 +19,10 @@ import bench_speed  # noqa: E402
 
 
 def test_quick_benchmark_writes_json_and_markdown(tmp_path):
-    out = tmp_path / "results"
-    results = bench_speed.main(["--quick", "--skip-fresh", "--skip-ppo", "--out", str(out)])
+    out, doc = tmp_path / "results", tmp_path / "README.md"
+    doc.write_text("intro\n<!-- bench_speed results -->\nold table\n<!-- /bench_speed results -->\nend\n")
+    args = ["--quick", "--skip-fresh", "--skip-ppo", "--out", str(out), "--update-doc", str(doc)]
+    results = bench_speed.main(args)
     saved = json.loads(out.with_suffix(".json").read_text())
     assert saved["scalar"]["steps_per_s"] == results["scalar"]["steps_per_s"]
     for env_id in (bench_speed.PENDULUM, bench_speed.ARM, bench_speed.ESTIMATED):
@@ -32,7 +34,12 @@ def test_quick_benchmark_writes_json_and_markdown(tmp_path):
     assert "arm_vs_pendulum >= 1.0" in saved["checks"]
     text = out.with_suffix(".md").read_text()
     assert "| SMAArm-v0 | 64 |" in text and "Pendulum-v1" in text
-    assert not list(tmp_path.glob(".results*"))  # no temporary files left behind
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+    updated = doc.read_text()
+    assert "old table" not in updated and updated.startswith("intro\n") and updated.endswith("end\n")
+    assert text in updated
+    with pytest.raises(ValueError, match="no <!-- bench_speed results -->"):
+        bench_speed.update_doc(out.with_suffix(".json"), text)
 
 
 def test_import_is_light_and_fast():
