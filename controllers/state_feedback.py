@@ -33,6 +33,7 @@ interpolated over the schedule of the present branch, and:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -52,7 +53,14 @@ from controllers.model import (
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import holding_voltage
 
-__all__ = ["LQR", "DesignPoint", "PolePlacement", "ScheduledStateFeedback", "design_matrices"]
+__all__ = [
+    "LQR",
+    "DesignPoint",
+    "PolePlacement",
+    "ScheduledStateFeedback",
+    "StateFeedbackTuning",
+    "design_matrices",
+]
 
 N_SCHEDULE = 9  # scheduled reference angles per branch
 # Bryson-rule defaults: θ 0.17°, ω 0.03 rad/s, T 3 °C, ∫e 0.005 rad·s; u 0.3 V²
@@ -94,8 +102,52 @@ class DesignPoint:
     eigenvalues: np.ndarray
 
 
+@dataclass(frozen=True)
+class StateFeedbackTuning:
+    """The on-line parts of the scheduled law (see the module doc); angles in rad.
+
+    switch_band: error that switches the branch; integral_band: |error| beyond which the
+    integrator stops; approach_margin / cooling_margin: how far short of θ_ref the proportional
+    part aims on heating / cooling (each < switch_band); band_heating_rate (°C/s): the heating cap
+    inside the band; offset_tau (s): time constant of the learnt branch offset (None: off);
+    lag (s): the arm's lag behind the quasi-static angle; offset_max_rate (rad/s): the offset is
+    learnt only below this speed.
+    """
+
+    switch_band: float = math.radians(1.5)
+    integral_band: float = 1.0
+    approach_margin: float = math.radians(0.3)
+    cooling_margin: float = math.radians(1.0)
+    band_heating_rate: float = 5.0
+    offset_tau: float | None = 0.3
+    lag: float = 0.12
+    offset_max_rate: float = math.radians(3.0)
+
+    def __post_init__(self) -> None:
+        for name in ("switch_band", "integral_band", "band_heating_rate", "offset_max_rate"):
+            value = getattr(self, name)
+            if not (_real(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("approach_margin", "cooling_margin"):
+            value = getattr(self, name)
+            if not (_real(value) and 0 <= value < self.switch_band):
+                raise ValueError(f"{name} must be in [0, switch_band={self.switch_band}) rad, got {value!r}")
+        if self.offset_tau is not None and not (_real(self.offset_tau) and self.offset_tau > 0):
+            raise ValueError(f"offset_tau must be None or a time constant > 0 (s), got {self.offset_tau!r}")
+        if not (_real(self.lag) and self.lag >= 0):
+            raise ValueError(f"lag must be a finite time >= 0 (s), got {self.lag!r}")
+
+
+def _real(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 class ScheduledStateFeedback:
-    """The on-line law shared by `LQR` and `PolePlacement`; build them with ``from_env``."""
+    """The on-line law shared by `LQR` and `PolePlacement`; build them with ``from_env``.
+
+    ``tuning`` (a `StateFeedbackTuning`) or its fields as keywords set the on-line parts;
+    ``state_key`` names the info entry of the estimate ("estimate", or "state" for full state).
+    """
 
     def __init__(
         self,
@@ -103,37 +155,22 @@ class ScheduledStateFeedback:
         designs: Sequence[DesignPoint],
         dt: float,
         state_key: str = "estimate",
-        switch_band: float = math.radians(1.5),
-        integral_band: float = 1.0,
-        approach_margin: float = math.radians(0.3),
-        cooling_margin: float = math.radians(1.0),
-        band_heating_rate: float = 5.0,
-        offset_tau: float | None = 0.3,
-        lag: float = 0.12,
+        tuning: StateFeedbackTuning | None = None,
+        **overrides: Any,
     ) -> None:
-        checks = (("dt", dt), ("integral_band", integral_band))
-        for name, value in checks:
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name, value in (("approach_margin", approach_margin), ("cooling_margin", cooling_margin)):
-            if not (math.isfinite(value) and 0 <= value < switch_band):
-                raise ValueError(f"{name} must be in [0, switch_band) rad, got {value!r}")
-        self.approach_margin, self.cooling_margin = float(approach_margin), float(cooling_margin)
-        if not (math.isfinite(band_heating_rate) and band_heating_rate > 0):
-            raise ValueError(f"band_heating_rate must be a finite rate > 0 (°C/s), got {band_heating_rate!r}")
-        self.band_heating_rate = float(band_heating_rate)
-        if offset_tau is not None and not (math.isfinite(offset_tau) and offset_tau > 0):
-            raise ValueError(f"offset_tau must be None or a time constant > 0 (s), got {offset_tau!r}")
-        if not (math.isfinite(lag) and lag >= 0):
-            raise ValueError(f"lag must be a finite time >= 0 (s), got {lag!r}")
-        self.offset_tau, self.lag = offset_tau, float(lag)
-        self.offset_max_rate = math.radians(3.0)  # rad/s
+        if not (_real(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite control period > 0 (s), got {dt!r}")
+        tuning = StateFeedbackTuning() if tuning is None else tuning
+        known = {f.name for f in dataclasses.fields(StateFeedbackTuning)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown tuning keyword(s) {unknown}; expected some of {sorted(known)}")
+        self.tuning = dataclasses.replace(tuning, **overrides)
         # the heating band starts where the branch has made 5 % of its stroke, less 3 °C for T̂'s lag
         self._band_start = heating_band_start(params) - 3.0
         self._heat_gain = params.heat_capacity * params.resistance  # V² per (°C/s)
         self.params, self.dt, self.state_key = params, float(dt), state_key
-        self.selector = BranchSelector(switch_band)
-        self.integral_band = float(integral_band)
+        self.selector = BranchSelector(self.tuning.switch_band)
         self.designs = tuple(designs)
         self._schedule = {}
         for branch in BRANCHES:
@@ -188,16 +225,16 @@ class ScheduledStateFeedback:
         # a branch entered from its own end (cold for heating, hot for cooling) is the major
         # loop, which the model holds exactly: nothing to learn there
         end = curve.theta[0] if self.branch == "heating" else curve.theta[-1]
-        if self.offset_tau is None or sign * (self._branch_start - end) < math.radians(1.0):
+        if self.tuning.offset_tau is None or sign * (self._branch_start - end) < math.radians(1.0):
             return
         if sign * (x[0] - self._branch_start) < math.radians(0.5):
             return
-        if not math.radians(0.3) < sign * x[1] < self.offset_max_rate:
+        if not math.radians(0.3) < sign * x[1] < self.tuning.offset_max_rate:
             return  # at rest the arm may sit in the hysteresis gap; fast, T leads θ by more than the lag
-        t_model = curve.at(x[0] + self.lag * x[1])[0]
+        t_model = curve.at(x[0] + self.tuning.lag * x[1])[0]
         if curve.slope(t_model) < math.radians(1.0):  # the flat ends: T_model(θ) is ill-conditioned
             return
-        alpha = self.dt / (self.offset_tau + self.dt)
+        alpha = self.dt / (self.tuning.offset_tau + self.dt)
         self.offset += alpha * (x[2] - t_model - self.offset)
 
     @property
@@ -215,17 +252,18 @@ class ScheduledStateFeedback:
         K = self.gain(ref, self.branch)
         # aim the proportional part short of θ_ref, on the side the arm comes from: an overshoot
         # on a branch stays until the wire crosses the hysteresis; the integrator closes the gap
-        aim = ref - self.approach_margin if self.branch == "heating" else ref + self.cooling_margin
+        t = self.tuning
+        aim = ref - t.approach_margin if self.branch == "heating" else ref + t.cooling_margin
         op = operating_point(self.params, aim, self.branch)
         dx = np.array([x[0] - aim, x[1], x[2] - op.temperature - self.offset, self.integral])
         u = op.power - float(K @ dx)
         u_max = self.u_max
         if x[2] > self._band_start:  # inside the band: cap the heating rate (see the module doc)
             u_max = min(
-                u_max, holding_voltage(x[2], self.params) ** 2 + self._heat_gain * self.band_heating_rate
+                u_max, holding_voltage(x[2], self.params) ** 2 + self._heat_gain * t.band_heating_rate
             )
         saturated_high, saturated_low = u >= u_max, u <= 0.0
-        if abs(error) < self.integral_band and not (
+        if abs(error) < t.integral_band and not (
             (saturated_high and error > 0) or (saturated_low and error < 0)
         ):
             self.integral -= self.dt * error
@@ -251,7 +289,7 @@ class LQR(ScheduledStateFeedback):
         Q: weights (4,) or (4×4) of ``[θ (rad), ω (rad/s), T (°C), z (rad·s)]``,
         default ``DEFAULT_Q`` (Bryson: 0.17°, 0.03 rad/s, 3 °C, 0.005 rad·s); R: weight of
         u = V² (1/V⁴), default 1/0.09. ``dt`` defaults to the env's control period; further
-        keywords (``state_key``, ``switch_band``, ``integral_band``) go to the controller.
+        keywords (``state_key``, ``tuning`` or `StateFeedbackTuning` fields) go to the controller.
         """
         import control
 

@@ -175,6 +175,10 @@ def test_bad_arguments(env):
         controllers.LQR.from_env(env, Q=[1.0, 2.0])
     with pytest.raises(ValueError, match="R must be"):
         controllers.LQR.from_env(env, R=-1.0)
+    with pytest.raises(ValueError, match="unknown tuning keyword"):
+        controllers.LQR.from_env(env, bogus=1.0)
+    with pytest.raises(ValueError, match="approach_margin must be in"):
+        controllers.LQR.from_env(env, approach_margin=0.5)
     with pytest.raises(ValueError, match="poles must be"):
         controllers.PolePlacement.from_env(env, poles=(-1.0, -2.0, 3.0, -4.0))
     with pytest.raises(ValueError, match="kp must be"):
