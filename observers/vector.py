@@ -31,6 +31,7 @@ from observers.wrapper import (
     OBSERVER_KEYWORDS,
     EstimatedStateWrapper,
 )
+from sma_gym import physics
 from sma_gym.env import SMAArmEnv
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
@@ -75,6 +76,37 @@ def filter_step_batch_serial(x, P, mem, y, V, ref, active, cfg, p, low, high, ob
     """:func:`filter_step_batch` on one core (small batches)."""
     for i in range(x.shape[0]):
         _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events)
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def _plant_and_filter_one(i, plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events):
+    physics.step_env(i, *plant)
+    active, V, flags, obs = plant[3], plant[2], plant[15], plant[16]
+    if active[i] and flags[i, 0]:
+        ev, o, e, s = core.step_and_observe(
+            fx[i], fP[i], fmem[i], np.float64(obs[i, 0]), V[i], np.float64(obs[i, 1]), cfg, p, low, high
+        )
+        events[i] = ev
+        eobs[i] = o
+        est[i] = e
+        std[i] = s
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
+def plant_and_filter_batch(plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events):
+    """One step of every arm and then of its filter, in one parallel loop: per arm
+    :func:`sma_gym.physics.step_env` (``plant``: the arguments of ``physics.step_batch`` as a
+    tuple) and :func:`observers.core.step_and_observe` on its new measurement (arrays as in
+    :func:`filter_step_batch`)."""
+    for i in numba.prange(plant[0].shape[0]):
+        _plant_and_filter_one(i, plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events)
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def plant_and_filter_batch_serial(plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events):
+    """:func:`plant_and_filter_batch` on one core (small batches)."""
+    for i in range(plant[0].shape[0]):
+        _plant_and_filter_one(i, plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events)
 
 
 class BatchedObserver:
@@ -200,6 +232,8 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
         template = EstimatedStateWrapper(SMAArmEnv(**env_kw), **observer_kw)
         self.observer_name = template.observer_name
         self.observer = BatchedObserver(template.observer, self.num_envs)
+        big = self.num_envs >= PARALLEL_MIN_ENVS
+        self._fused = plant_and_filter_batch if big else plant_and_filter_batch_serial
         self.single_observation_space = template.observation_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._start: tuple[np.ndarray, ...] | None = None
@@ -217,9 +251,14 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
     def _after_resets(self, rows: np.ndarray) -> None:
         self.observer.reset(rows, self._plant_observations(rows)[:, 1], self._start)
 
-    def _after_advance(self, stepped: np.ndarray) -> None:
-        plant = self._plant_observations()
-        self.observer.advance(self._voltage, plant[:, 0], plant[:, 1], stepped)
+    def _advance_arms(self, active: np.ndarray) -> None:
+        o = self.observer
+        self._fused(
+            self._plant_args(active), o._x, o._P, o._mem, o._cfg, o._p, _LOW, _HIGH, o._obs, o._est, o._std,
+            o.events,
+        )  # fmt: skip
+        if (o.events == core.EVENT_BAD_INPUT).any():  # cannot happen: obs and voltages are finite
+            raise RuntimeError(f"observer input not finite at arms {np.flatnonzero(o.events < 0).tolist()}")
 
     def _observations(self) -> np.ndarray:
         return self.observer.observation

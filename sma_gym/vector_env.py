@@ -223,12 +223,7 @@ class SMAArmVectorEnv(VectorEnv):
         else:
             restart, active = self._no_one, self._everyone
             self._voltage[:] = voltage
-        self._kernel(
-            self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
-            self._limits, self._ref_values, self._k, self._weights,
-            self.settings.terminate_on_over_temperature, self._noise, self.settings.measurement_noise_std,
-            self._out, self._flags, self._obs, self._ref_now,
-        )  # fmt: skip
+        self._advance_arms(active)
         if not self._flags[:, 0].all():
             i = int(np.flatnonzero(~self._flags[:, 0])[0])
             raise RuntimeError(
@@ -239,7 +234,6 @@ class SMAArmVectorEnv(VectorEnv):
         truncated = self._flags[:, 2].copy()
         ended = terminated | truncated
         self._refresh_noise(active)
-        self._after_advance(active)
 
         final = None
         if mode == AutoresetMode.SAME_STEP and ended.any():
@@ -272,9 +266,18 @@ class SMAArmVectorEnv(VectorEnv):
     def _after_resets(self, rows: np.ndarray) -> None:
         """Hook for subclasses: the arms ``rows`` have just started a new episode."""
 
-    def _after_advance(self, stepped: np.ndarray) -> None:
-        """Hook for subclasses: the arms of ``stepped`` have just moved one period (before any
-        autoreset of this step); ``_observations()`` / ``_infos()`` describe the new state."""
+    def _plant_args(self, active: np.ndarray) -> tuple:
+        """The arguments of :func:`sma_gym.physics.step_batch` for one step of the arms ``active``."""
+        return (
+            self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
+            self._limits, self._ref_values, self._k, self._weights,
+            self.settings.terminate_on_over_temperature, self._noise, self.settings.measurement_noise_std,
+            self._out, self._flags, self._obs, self._ref_now,
+        )  # fmt: skip
+
+    def _advance_arms(self, active: np.ndarray) -> None:
+        """Move the arms of ``active`` one control period (subclasses add to the same kernel)."""
+        self._kernel(*self._plant_args(active))
 
     def _applied_voltages(self, actions) -> np.ndarray:
         a = np.asarray(actions, dtype=np.float64)
