@@ -34,15 +34,7 @@ RL_PREFIX = "rl-"
 # Every episode starts at the cold equilibrium, at T_amb; with P0_T = 1 °C² the filter lets T̂
 # absorb the unmodelled transformation and T̂ runs 2-3 °C low in the band (docs/controllers.md).
 OBSERVER_TUNING = {"P0": (1e-4, 1e-4, 1e-4, 1e14)}
-WORST_BOUNDED_DEG = 45.0
-# env keywords that a scenario sets; a policy's other env keywords (its own observer tuning, ...) stay
-SCENARIO_KEYS = (
-    "task",
-    "episode_seconds",
-    "params",
-    "measurement_noise_std",
-    "terminate_on_over_temperature",
-)  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
+WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
 
 
 @dataclass(frozen=True)
@@ -64,6 +56,18 @@ def nominal_params():
     return SMAArmParams()
 
 
+def scenario_env_kwargs(scenario) -> dict:
+    """The env keywords that a scenario sets: its plant, noise and length, no T_max termination
+    (the benchmark measures the time above T_max instead), the reference given at reset."""
+    return {
+        "task": "hold",
+        "episode_seconds": scenario.seconds,
+        "params": nominal_params().replace(**scenario.plant),
+        "measurement_noise_std": scenario.noise_std,
+        "terminate_on_over_temperature": False,
+    }
+
+
 def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", default_observer: bool = False, **kwargs):
     """The env of a scenario: its plant, noise and length, the observer on the nominal model
     (tuned with ``OBSERVER_TUNING`` unless ``default_observer``)."""
@@ -72,13 +76,7 @@ def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", default_obser
     import sma_gym  # noqa: F401 - registers the ids
 
     params = nominal_params()
-    kw = {
-        "task": "hold",
-        "episode_seconds": scenario.seconds,
-        "params": params.replace(**scenario.plant),
-        "measurement_noise_std": scenario.noise_std,
-        "terminate_on_over_temperature": False,
-    }
+    kw = scenario_env_kwargs(scenario)
     if "Estimated" in env_id:
         kw["observer_params"] = params
         if not default_observer:
@@ -120,7 +118,7 @@ def build_controller(name: str, scenario, default_observer: bool = False):
         torch.set_num_threads(1)
         policy = controllers.PolicyController.load(folder)
         # the policy's own env keywords stay, except those a scenario sets (as `sma-gym evaluate`)
-        own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in SCENARIO_KEYS}
+        own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in scenario_env_kwargs(scenario)}
         env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
         return policy, make_env(scenario, env_id=env_id, default_observer=default_observer, **own)
     nominal = SMAArmEnv(params=nominal_params())
