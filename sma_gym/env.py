@@ -283,18 +283,10 @@ class SMAArmEnv(gym.Env):
         terminate_on_over_temperature: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        s = EnvSettings.create(
-            params=params,
-            dt=dt,
-            sim_dt=sim_dt,
-            task=task,
-            episode_seconds=episode_seconds,
-            measurement_noise_std=measurement_noise_std,
-            randomize=randomize,
-            reward=reward,
-            terminate_on_over_temperature=terminate_on_over_temperature,
-            render_mode=render_mode,
-        )
+        s = EnvSettings._validate(
+            params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
+            terminate_on_over_temperature, render_mode,
+        )  # fmt: skip
         self.settings = s
         self.params, self.dt, self.sim_dt, self.n_substeps = s.params, s.dt, s.sim_dt, s.n_substeps
         self.task, self.episode_seconds, self.max_steps = s.task, s.episode_seconds, s.max_steps
