@@ -1,14 +1,16 @@
 """Batched observers and the native vector version of `SMAArmEstimated-v0`.
 
 :class:`BatchedObserver` runs N copies of one estimator (EKF-UI, EKF or augmented EKF) in one
-numba call, ``prange`` over the filters, each step being :func:`observers.core.filter_step` —
-the scalar estimator's own compiled step, so a batched filter equals N scalar ones bit for bit.
+numba call, ``prange`` over the filters, each step being :func:`observers.core.step_and_observe`
+— the scalar wrapper's own compiled step (filter step, then its observation), so a batched
+filter equals N scalar ones bit for bit.
 
 :class:`SMAArmEstimatedVectorEnv` is ``gym.make_vec("sma_gym:SMAArmEstimated-v0", num_envs=N,
 vectorization_mode="vector_entry_point")``: the native plant vector env
 (:class:`sma_gym.vector_env.SMAArmVectorEnv`) with a batched observer in place of N
-:class:`~observers.wrapper.EstimatedStateWrapper`; it equals a ``SyncVectorEnv`` of
-``SMAArmEstimated-v0`` step by step, across autoresets.
+:class:`~observers.wrapper.EstimatedStateWrapper`; one parallel loop steps each arm
+(:func:`sma_gym.physics.step_env`) and then its filter on the new measurement. It equals a
+``SyncVectorEnv`` of ``SMAArmEstimated-v0`` step by step, across autoresets.
 """
 
 from __future__ import annotations
@@ -35,7 +37,13 @@ from sma_gym import physics
 from sma_gym.env import SMAArmEnv
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
-__all__ = ["ESTIMATED_INFO_KEYS", "BatchedObserver", "SMAArmEstimatedVectorEnv", "filter_step_batch"]
+__all__ = [
+    "ESTIMATED_INFO_KEYS",
+    "BatchedObserver",
+    "SMAArmEstimatedVectorEnv",
+    "filter_step_batch",
+    "plant_and_filter_batch",
+]
 
 ESTIMATED_INFO_KEYS = (
     *INFO_KEYS,
