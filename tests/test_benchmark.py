@@ -99,3 +99,19 @@ def test_full_suite_every_classic_controller_bounded_and_below_T_max():
     by = {(j.controller, j.scenario): m for j, m, _ in run_benchmark([Job("lqr", "step-up")], workers=1)}
     m = by[("lqr", "step-up")]
     assert m["settle_05_s"] <= 4.0 and m["overshoot_deg"] <= 1.5 and m["steady_error_deg"] <= 0.2
+
+
+def test_rl_policies_skipped_with_a_note_without_sb3(tmp_path, monkeypatch, capsys):
+    from training import benchmark
+    from training.cli import build_parser
+
+    folder = tmp_path / "policies" / "fake"
+    folder.mkdir(parents=True)
+    (folder / "policy.json").write_text("{}")
+    monkeypatch.setattr(benchmark, "POLICY_DIR", tmp_path / "policies")
+    monkeypatch.setattr(benchmark, "rl_available", lambda: "stable-baselines3/torch not importable (test)")
+    argv = ["benchmark", "--scenario", "step-up", "--scale", "0.1", "--jobs", "1", "--no-plots"]
+    assert benchmark.run(build_parser().parse_args([*argv, "--out", str(tmp_path / "out")])) == 0
+    out = capsys.readouterr().out
+    assert "skipping 1 RL policies" in out and "rl-fake" not in out
+    assert "| step-up | lqr |" in out and "| step-up | pid |" in out
