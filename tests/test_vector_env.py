@@ -139,6 +139,8 @@ def test_vector_conventions():
     assert env.np_random_seed == tuple(range(5))
     obs2, *_ = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs2)
+    # without a vectorization_mode, make_vec picks the native vector env
+    assert isinstance(gym.make_vec("sma_gym:SMAArm-v0", num_envs=2).unwrapped, SMAArmVectorEnv)
 
 
 def test_same_seed_same_results_and_seeds_differ_between_arms():
