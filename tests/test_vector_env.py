@@ -240,3 +240,18 @@ def test_batched_observer_equals_scalar_estimators(name):
     np.testing.assert_array_equal(batched.estimate_std, np.array([s.estimate_std for s in scalars]))
     with pytest.raises(ValueError, match="filter 2 must be finite"):
         batched.advance(np.zeros(n), np.where(np.arange(n) == 2, np.nan, 0.0))
+
+
+def test_render_gives_the_scalar_frames():
+    native, sync = make_pair(2, AutoresetMode.NEXT_STEP, render_mode="rgb_array")
+    native.reset(seed=0)
+    sync.reset(seed=0)
+    actions = np.full((2, 1), 4.0, dtype=np.float32)
+    for _ in range(30):
+        native.step(actions)
+        sync.step(actions)
+    frames, expected = native.render(), sync.render()
+    assert len(frames) == 2 and frames[0].shape == expected[0].shape
+    for got, want in zip(frames, expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert SMAArmVectorEnv(1).render() is None
