@@ -29,7 +29,10 @@ def main(argv: list[str] | None = None) -> None:
     for branch, temps in crossings.items():
         print(f"{branch:>8}: 10/50/90 % of the stroke at " + " / ".join(f"{t:.1f}" for t in temps) + " °C")
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    for loop, style, label in ((major, "-", "major loop"), (minor, "--", "minor loop (86 °C → 56 °C → 110 °C)")):
+    for loop, style, label in (
+        (major, "-", "major loop"),
+        (minor, "--", "minor loop (86 °C → 56 °C → 110 °C)"),
+    ):
         ax1.plot(loop.temperature, np.degrees(loop.theta), style, label=label)
         ax2.plot(loop.temperature, loop.xi, style, label=label)
     ax1.set_xlabel("wire temperature T (°C)")

@@ -16,7 +16,10 @@ from sma_gym.tasks import COOLING_HOLD_S, TASKS
 
 # The only warnings we accept from the checkers: the action is a voltage in [0, V_max] by design
 # (DESIGN.md); RL users rescale it with gymnasium.wrappers.RescaleAction.
-ALLOWED_WARNINGS = ("recommend using a symmetric and normalized", "recommend you to use a symmetric and normalized")
+ALLOWED_WARNINGS = (
+    "recommend using a symmetric and normalized",
+    "recommend you to use a symmetric and normalized",
+)
 
 
 def run_checked(fn):
@@ -59,10 +62,10 @@ def test_same_seed_same_trajectory_bit_for_bit(randomize):
     a = rollout(gym.make("sma_gym:SMAArm-v0", randomize=randomize), seed=7)
     b = rollout(gym.make("sma_gym:SMAArm-v0", randomize=randomize), seed=7)
     assert len(a) == len(b)
-    for u, v in zip(a, b):
+    for u, v in zip(a, b, strict=True):
         assert u.tobytes() == v.tobytes()
     c = rollout(gym.make("sma_gym:SMAArm-v0", randomize=randomize), seed=8)
-    assert any(u.tobytes() != v.tobytes() for u, v in zip(a, c))
+    assert any(u.tobytes() != v.tobytes() for u, v in zip(a, c, strict=False))
 
 
 def test_reset_without_seed_continues_the_stream():
@@ -154,7 +157,11 @@ def test_info_and_observation_contents():
     obs, info = env.reset(seed=0)
     np.testing.assert_array_equal(info["state"], SMAArmParams().cold_state())
     assert info["state"].dtype == np.float64
-    assert obs.dtype == np.float32 and obs[0] == np.float32(info["state"][0]) and obs[1] == np.float32(info["reference"])
+    assert (
+        obs.dtype == np.float32
+        and obs[0] == np.float32(info["state"][0])
+        and obs[1] == np.float32(info["reference"])
+    )
     obs, _, _, _, info = env.step(np.array([3.0], dtype=np.float32))
     assert set(info) == {"state", "martensite_rate", "reference", "voltage", "time", "over_temperature"}
     assert info["time"] == pytest.approx(0.01) and info["voltage"] == 3.0

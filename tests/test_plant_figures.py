@@ -76,8 +76,12 @@ def test_minor_loop_neither_jumps_nor_leaves_envelope(major_loop):
     heat = major_loop.heating
     order_h = np.argsort(major_loop.temperature[heat])
     order_c = np.argsort(major_loop.temperature[~heat])
-    lower = np.interp(minor.temperature, major_loop.temperature[heat][order_h], major_loop.theta[heat][order_h])
-    upper = np.interp(minor.temperature, major_loop.temperature[~heat][order_c], major_loop.theta[~heat][order_c])
+    lower = np.interp(
+        minor.temperature, major_loop.temperature[heat][order_h], major_loop.theta[heat][order_h]
+    )
+    upper = np.interp(
+        minor.temperature, major_loop.temperature[~heat][order_c], major_loop.theta[~heat][order_c]
+    )
     assert np.all(minor.theta >= lower - 5e-3)
     assert np.all(minor.theta <= upper + 5e-3)
     # it is a real minor loop: after the reversal at 86 °C the arm came down but not to the cold end
@@ -98,11 +102,15 @@ def test_converges_as_sim_dt_shrinks():
 
 def test_mechanical_mode_frequency_and_damping():
     def f(x):
-        return np.array(physics.rates(x[0], x[1], P.T_amb, x[2], 0.0, physics.NO_BRANCH, 0.0, CORE))[[0, 1, 3]]
+        return np.array(physics.rates(x[0], x[1], P.T_amb, x[2], 0.0, physics.NO_BRANCH, 0.0, CORE))[
+            [0, 1, 3]
+        ]
 
     x0 = np.array([P.theta_cold, 0.0, P.sigma_cold])
     steps = np.array([1e-6, 1e-5, 1e2])
-    jac = np.column_stack([(f(x0 + s * e) - f(x0 - s * e)) / (2 * s) for s, e in zip(steps, np.eye(3))])
+    jac = np.column_stack(
+        [(f(x0 + s * e) - f(x0 - s * e)) / (2 * s) for s, e in zip(steps, np.eye(3), strict=True)]
+    )
     lam = np.linalg.eigvals(jac)
     lam = lam[np.abs(lam.imag) > 0][0]
     assert abs(lam) == pytest.approx(61.0, abs=1.5)  # rad/s
@@ -130,5 +138,7 @@ def test_stress_stays_consistent_with_integral_constitutive_law():
     """σ − σ_c = −E (r/l0)(θ − θ_c) + Ω (ξ − 1) + Θ (T − T_amb), also through ξ clipping."""
     states, _ = simulate(np.r_[np.full(150, 5.0), np.zeros(300), np.full(100, 2.0)])
     th, T, sigma, xi = states[:, 0], states[:, 2], states[:, 3], states[:, 4]
-    predicted = P.sigma_cold - P.E * P.r / P.l0 * (th - P.theta_cold) + P.Omega * (xi - 1) + P.Theta * (T - P.T_amb)
+    predicted = (
+        P.sigma_cold - P.E * P.r / P.l0 * (th - P.theta_cold) + P.Omega * (xi - 1) + P.Theta * (T - P.T_amb)
+    )
     np.testing.assert_allclose(sigma, predicted, atol=1e3)
