@@ -22,7 +22,8 @@ from training.train import TrainConfig, resolve, train
 pytest.importorskip("stable_baselines3")
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ROOT / "training" / "policies" / "ppo_ekfui"
+POLICIES = ROOT / "training" / "policies"
+SHIPPED = POLICIES / "ppo_ekfui"
 ENV_KWARGS = {"episode_seconds": 3.0}  # 30 agent steps per episode
 # a few hundred steps per algorithm: small batches, early learning starts
 TINY = {
@@ -214,15 +215,16 @@ def test_policy_controller_rejects_unknown_chains():
         PolicySpec(algo="dqn", env_id="SMAArm-v0", voltage_range=(0.0, 5.0))
 
 
-def test_shipped_policy_loads_and_meets_its_figures():
+@pytest.mark.parametrize("name", ["ppo_ekfui", "td3_ekfui"])
+def test_shipped_policy_loads_and_meets_its_figures(name):
     """The benchmark's scenarios: never over T_max; staircase RMSE within 1.5× of LQR on EKF-UI."""
     from training import benchmark
     from training.evaluate import evaluate_on_scenarios
     from training.scenarios import scenario_names
 
-    controller = PolicyController.load(SHIPPED)
+    controller = PolicyController.load(POLICIES / name)
     assert controller.env_id == "SMAArmEstimated-v0" and controller.repeat == 10
-    results = {job.scenario: m for job, m, _ in evaluate_on_scenarios(SHIPPED, scenario_names())}
+    results = {job.scenario: m for job, m, _ in evaluate_on_scenarios(POLICIES / name, scenario_names())}
     for name, m in results.items():
         assert m["time_over_T_max_s"] == 0.0 and m["peak_T_C"] < 120.0, (name, m["peak_T_C"])
     ((_, lqr, _),) = benchmark.run_benchmark([benchmark.Job("lqr", "staircase")], workers=1, progress=str)

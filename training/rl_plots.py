@@ -29,6 +29,7 @@ def plot_learning_curves(
     out: str | Path,
     title: str = "",
     max_return: float | None = None,
+    log_x: bool = False,
 ) -> None:
     """One line per group (the mean over its runs, the runs faint); atomically written PNG."""
     import matplotlib
@@ -50,6 +51,8 @@ def plot_learning_curves(
         ax.plot(runs[0]["timesteps"][:n], mean, color=color, lw=2.0, label=f"{label} ({len(runs)} run(s))")
     if max_return is not None:
         ax.axhline(max_return, color="k", ls=":", lw=1.0, label="LQR on EKF-UI (same episodes)")
+    if log_x:
+        ax.set_xscale("log")
     ax.set_xlabel("agent steps (0.1 s each)")
     ax.set_ylabel("evaluation return (5 staircase episodes)")
     ax.set_title(title)
@@ -84,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("csv", nargs="+", type=Path, help="evaluations.csv files (one group each)")
     parser.add_argument("-o", "--out", type=Path, required=True, help="PNG to write")
     parser.add_argument("--title", default="")
+    parser.add_argument("--log-x", action="store_true", help="logarithmic agent-step axis")
     parser.add_argument(
         "--lqr-reference",
         action="store_true",
@@ -93,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     reference = lqr_eval_return(args.csv[0].parent) if args.lqr_reference else None
     if reference is not None:
         print(f"LQR on the evaluation episodes of {args.csv[0].parent}: mean return {reference:.1f}")
-    plot_learning_curves({p.parent.name: [p] for p in args.csv}, args.out, args.title, reference)
+    groups = {p.parent.name: [p] for p in args.csv}
+    plot_learning_curves(groups, args.out, args.title, reference, log_x=args.log_x)
     return 0
 
 

@@ -1,7 +1,7 @@
 # TD3 on the sma-gym envs, RL Baselines3 Zoo format. The agent acts every 10 control periods
 # (0.1 s) on actions rescaled to [-1, 1]; observations are normalised (VecNormalize).
 SMAArmEstimated-v0: &default
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 6e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': False}"
   env_wrapper:
