@@ -41,7 +41,7 @@ VARIANTS = {  # name -> (env id, observation wrapper, description)
 EVAL_SEEDS = (100, 101, 102, 103, 104)
 
 
-def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path) -> dict:
+def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eval_freq: int = 20_000) -> dict:
     """Train (or reuse) one run and evaluate its best policy on the held-out episodes."""
     env_id, wrapper, _ = VARIANTS[variant]
     folder = out / f"{variant}-s{seed}"
@@ -55,6 +55,7 @@ def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path) -> 
         obs_wrapper=wrapper,
         n_timesteps=n_timesteps,
         seed=seed,
+        eval_freq=eval_freq,
         progress_bar=False,
         command=f"study {variant} {algo} seed {seed}",
     )
@@ -133,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algo", default="ppo", choices=("ppo", "sac", "td3"))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("-n", "--n-timesteps", type=int, default=300_000, help="agent steps per run")
+    parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--out", type=Path, default=Path("runs/observability"))
     parser.add_argument("--table", type=Path, help="also copy table.md here (e.g. docs/img/observability.md)")
@@ -145,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for seed in args.seeds:  # seed-major: a partial study already compares every variant
         for variant in args.variants:
-            row = run_one(variant, args.algo, seed, args.n_timesteps, args.out)
+            row = run_one(variant, args.algo, seed, args.n_timesteps, args.out, args.eval_freq)
             print(json.dumps(row), flush=True)
             rows.append(row)
     keys = list(rows[0])
