@@ -336,7 +336,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("-n", "--n-timesteps", type=int, help="agent steps (default: the YAML's n_timesteps)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--out", type=Path, help="run folder (default runs/<algo>-<env>-s<seed>)")
+    parser.add_argument(
+        "--out", type=Path, help="run folder (default runs/<algo>-<env>-<obs-wrapper>-s<seed>)"
+    )
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
