@@ -199,6 +199,8 @@ class Estimator:
             n = self.n_states
             if P.shape != (n, n) or not np.isfinite(P).all() or not np.allclose(P, P.T):
                 raise ValueError(f"P0 must be a finite symmetric {n}×{n} matrix (SI), got {P0!r}")
+            if not (np.diag(P) > 0).all():
+                raise ValueError(f"P0 must be positive definite (a positive diagonal), got diag {np.diag(P)!r}")
             if np.linalg.eigvalsh(P / np.sqrt(np.outer(np.diag(P), np.diag(P)))).min() <= 0:
                 raise ValueError("P0 must be positive definite")
         self._x[:] = x / self._scale
@@ -271,10 +273,6 @@ class Estimator:
     def estimate_std(self) -> np.ndarray:
         """√diag P (4, SI; a new array)."""
         return core.estimate_arrays(self._x, self._P, self._mem)[1]
-
-    # kept for observers.vector, which reads these after reset()
-    _est = estimate
-    _std = estimate_std
 
     @property
     def gated(self) -> bool:

@@ -341,6 +341,8 @@ class SMAArmEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
+        if self._noise_rng is None:
+            raise RuntimeError("SMAArmEnv.step() called before reset(); call reset() first")
         voltage = self._applied_voltage(action)
         self._voltage = voltage
         self._xi_rate = physics.advance(self._x, self._mem, voltage, self.n_substeps, self.sim_dt, self._core)

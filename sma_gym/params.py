@@ -94,6 +94,8 @@ class SMAArmParams:
             positive=("d", "l0", "rho", "c_p", "r_e", "C_A", "C_M", "E", "r", "J", "V_max"),
             nonnegative=("h0", "h2", "b", "m_load", "r_load", "g", "k_s", "c_s"),
         )
+        if not self.h0 + self.h2 > 0:
+            raise ValueError(f"the wire needs some convection: h0 + h2 > 0, got h0={self.h0}, h2={self.h2}")
         if not self.A_f > self.A_s0:
             raise ValueError(f"need A_f > A_s0, got A_s0={self.A_s0}, A_f={self.A_f}")
         if not self.M_s > self.M_f:

@@ -14,7 +14,7 @@ from training.scenarios import make_scenario, scenario_names
 
 def test_step_response_on_a_known_signal():
     t = np.arange(0, 10, 0.01)
-    target, initial = 1.0, 0.0
+    initial = 0.0
     theta = np.radians(np.where(t < 2.0, t / 2.0 * 10.0, 10.0))  # ramp to 10° at 2 s, held
     theta = np.where(t < 2.0, theta, np.radians(10.0))
     overshoot, s05, s2, steady = step_response(t, theta, 0.0, 10.0, math.radians(10.0), initial)
@@ -26,7 +26,6 @@ def test_step_response_on_a_known_signal():
     overshoot, s05, *_ = step_response(t, bump, 0.0, 10.0, math.radians(10.0), initial)
     assert overshoot == pytest.approx(1.0)
     assert s05 == pytest.approx(4.0, abs=0.011)
-    assert target  # the step goes up
 
 
 def test_scenarios_are_seeded_and_reachable():

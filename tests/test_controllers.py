@@ -77,10 +77,16 @@ def test_sliding_mode_linear_gain_matches_its_law(env):
 
 def test_gains_match_python_control(lqr, pole_placement):
     import control
+    from scipy.linalg import solve_discrete_are
 
+    Q, R = np.diag(DEFAULT_Q), np.array([[DEFAULT_R]])
     for d in lqr.designs[::4]:
-        K, _, _ = control.dlqr(d.Phi, d.Gamma, np.diag(DEFAULT_Q), np.array([[DEFAULT_R]]), method="scipy")
+        K, _, _ = control.dlqr(d.Phi, d.Gamma, Q, R, method="scipy")
         np.testing.assert_allclose(d.K, K, rtol=1e-9)
+        # and independently of python-control: K = (R + Γᵀ S Γ)⁻¹ Γᵀ S Φ with S from the DARE
+        S = solve_discrete_are(d.Phi, d.Gamma, Q, R)
+        G = d.Gamma
+        np.testing.assert_allclose(d.K, np.linalg.solve(R + G.T @ S @ G, G.T @ S @ d.Phi), rtol=1e-6)
     z = np.sort_complex(np.exp(np.array(DEFAULT_POLES) * 0.01))
     for d in pole_placement.designs:
         np.testing.assert_allclose(np.sort_complex(d.eigenvalues), z, rtol=1e-6, atol=1e-9)

@@ -15,10 +15,12 @@ from sma_gym.statics import reachable_range
 from sma_gym.tasks import COOLING_HOLD_S, TASKS
 
 # The only warnings we accept from the checkers: the action is a voltage in [0, V_max] by design
-# (DESIGN.md); RL users rescale it with gymnasium.wrappers.RescaleAction.
+# (DESIGN.md; RL users rescale it with gymnasium.wrappers.RescaleAction), and gymnasium says of
+# every wrapped env (SMAArmEstimated-v0 is an observer wrapper by design) that it is one.
 ALLOWED_WARNINGS = (
     "recommend using a symmetric and normalized",
     "recommend you to use a symmetric and normalized",
+    "is different from the unwrapped",
 )
 
 
@@ -30,18 +32,24 @@ def run_checked(fn):
     assert unexpected == []
 
 
+def made(env_id, **kwargs):
+    """The env that the id's entry point builds, without gym.make's own checker wrappers."""
+    return gym.make(env_id, disable_env_checker=True, **kwargs).env
+
+
 @pytest.mark.parametrize("env_id", sma_gym.ENV_IDS)
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_gymnasium_check_env(env_id, task):
-    env = gym.make(env_id, task=task, render_mode="rgb_array")
-    run_checked(lambda: check_env(env.unwrapped, skip_render_check=False))
+    env = made(env_id, task=task, render_mode="rgb_array")
+    assert type(env).__module__.split(".")[0] in ("sma_gym", "observers")
+    run_checked(lambda: check_env(env, skip_render_check=False))
 
 
 @pytest.mark.parametrize("env_id", sma_gym.ENV_IDS)
 def test_sb3_check_env(env_id):
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    env = gym.make(env_id)
-    run_checked(lambda: sb3_checker.check_env(env.unwrapped, warn=True))
+    env = made(env_id)
+    run_checked(lambda: sb3_checker.check_env(env, warn=True))
 
 
 def rollout(env, seed, n=400, actions=None):
@@ -106,6 +114,11 @@ def test_randomize_draws_within_ranges_and_uses_them():
 def test_bad_randomize_is_rejected(bad):
     with pytest.raises(ValueError, match="randomize"):
         SMAArmEnv(randomize=bad)
+
+
+def test_step_before_reset_is_a_clear_error():
+    with pytest.raises(RuntimeError, match="reset"):
+        SMAArmEnv().step(np.array([1.0]))
 
 
 @pytest.mark.parametrize("action", [np.array([np.nan]), np.array([np.inf]), np.array([-np.inf])])

@@ -157,7 +157,7 @@ def test_covariance_stays_symmetric_positive_definite_over_1e5_steps(cls, random
     n = est.n_states
     covs = np.zeros((len(ys), n, n))
     flagged = core.run_filter_covariances(est._x, est._P, est._mem, ys, volts, est._cfg, est._p, covs)
-    assert flagged >= 0
+    assert flagged == 0  # no gating and no re-initialisation (which would reset P to P0)
     np.testing.assert_array_equal(covs, np.swapaxes(covs, 1, 2))
     d = np.sqrt(np.einsum("kii->ki", covs))
     corr = covs / (d[:, :, None] * d[:, None, :])
@@ -261,7 +261,8 @@ def _checked(fn, env):
 
 def test_gymnasium_and_sb3_check_env():
     from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    sb3_check_env = pytest.importorskip("stable_baselines3.common.env_checker").check_env
 
     _checked(check_env, gym.make("sma_gym:SMAArmEstimated-v0", task="sine", render_mode="rgb_array"))
     _checked(sb3_check_env, gym.make("sma_gym:SMAArmEstimated-v0", task="setpoint"))

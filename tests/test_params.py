@@ -41,6 +41,7 @@ def test_every_field_is_documented_with_a_unit():
         ({"d": 0.0}, "d must be > 0"),
         ({"h0": -1.0}, "h0"),
         ({"A_f": 60.0}, "A_f > A_s0"),
+        ({"h0": 0.0, "h2": 0.0}, "convection"),
         ({"M_f": 60.0}, "M_s > M_f"),
         ({"Omega": 1e9}, "Omega"),
         ({"E": float("inf")}, "finite"),

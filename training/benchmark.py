@@ -117,10 +117,11 @@ def build_controller(name: str, scenario, default_observer: bool = False):
 
         torch.set_num_threads(1)
         policy = controllers.PolicyController.load(folder)
-        # the policy's own env keywords stay, except those a scenario sets (as `sma-gym evaluate`)
+        # the policy's own env keywords stay, except those a scenario sets (as `sma-gym evaluate`),
+        # and its observer keeps the tuning it was trained with (not the classic controllers')
         own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in scenario_env_kwargs(scenario)}
         env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
-        return policy, make_env(scenario, env_id=env_id, default_observer=default_observer, **own)
+        return policy, make_env(scenario, env_id=env_id, default_observer=True, **own)
     nominal = SMAArmEnv(params=nominal_params())
     builders = {
         "lqr": lambda: controllers.LQR.from_env(nominal),

@@ -98,7 +98,9 @@ def evaluate_on_scenarios(path: Path, scenarios: list[str], seed: int = 0, scale
     results = []
     for scenario_name in scenarios:
         scenario = make_scenario(scenario_name, seed=seed, params=benchmark.nominal_params(), scale=scale)
-        env = benchmark.make_env(scenario, env_id="sma_gym:" + controller.env_id, **own)
+        env = benchmark.make_env(
+            scenario, env_id="sma_gym:" + controller.env_id, default_observer=True, **own
+        )
         t0 = time.perf_counter()
         metrics, traj = benchmark.run_episode(controller, scenario, env, seed=seed)
         metrics["wall_s"] = time.perf_counter() - t0
