@@ -26,7 +26,6 @@ import platform
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,6 +38,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import sma_gym  # noqa: E402, F401  (registers the ids)
+from sma_gym._io import write_text  # noqa: E402
 from sma_gym.vector_env import PARALLEL_MIN_ENVS  # noqa: E402
 
 ARM, ESTIMATED, PENDULUM = "sma_gym:SMAArm-v0", "sma_gym:SMAArmEstimated-v0", "Pendulum-v1"
@@ -372,14 +372,6 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 MARKERS = ("<!-- bench_speed results -->\n", "<!-- /bench_speed results -->")
 
 
@@ -389,7 +381,7 @@ def update_doc(path: Path, table: str) -> None:
     start, end = text.find(MARKERS[0]), text.find(MARKERS[1])
     if start < 0 or end < start:
         raise ValueError(f"{path} has no {MARKERS[0].strip()} ... {MARKERS[1]} block to update")
-    write_atomic(path, text[: start + len(MARKERS[0])] + table + text[end:])
+    write_text(path, text[: start + len(MARKERS[0])] + table + text[end:])
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -440,8 +432,8 @@ def main(argv: list[str] | None = None) -> dict:
     results["load_end"] = round(os.getloadavg()[0], 2)
     results["checks"] = checks(results)
     text = markdown(results)
-    write_atomic(args.out.with_suffix(".json"), json.dumps(results, indent=2) + "\n")
-    write_atomic(args.out.with_suffix(".md"), text)
+    write_text(args.out.with_suffix(".json"), json.dumps(results, indent=2) + "\n")
+    write_text(args.out.with_suffix(".md"), text)
     for doc in args.update_doc:
         update_doc(doc, text)
     print(text, end="")

@@ -200,7 +200,7 @@ class Estimator:
             if P.shape != (n, n) or not np.isfinite(P).all() or not np.allclose(P, P.T):
                 raise ValueError(f"P0 must be a finite symmetric {n}×{n} matrix (SI), got {P0!r}")
             if not (np.diag(P) > 0).all():
-                raise ValueError(f"P0 must be positive definite (a positive diagonal), got diag {np.diag(P)!r}")
+                raise ValueError(f"P0 must be positive definite, got the diagonal {np.diag(P)!r}")
             if np.linalg.eigvalsh(P / np.sqrt(np.outer(np.diag(P), np.diag(P)))).min() <= 0:
                 raise ValueError("P0 must be positive definite")
         self._x[:] = x / self._scale

@@ -81,10 +81,10 @@ def save_figure(fig, path: str | Path) -> Path:
     """Save atomically (temporary file, then rename) and close the figure."""
     import matplotlib.pyplot as plt
 
+    from sma_gym._io import atomic_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
-    tmp.replace(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format=fmt), suffix=path.suffix)
     plt.close(fig)
     return path

@@ -19,11 +19,13 @@ import io
 import json
 import math
 import os
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+
+from sma_gym._io import write_text
+from sma_gym.plotting import save_figure
 
 HELP = "run every controller (and saved RL policy) on the standard scenarios; write tables and plots"
 
@@ -267,22 +269,6 @@ def markdown(header, rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def atomic_write(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def plot_scenario(scenario_name: str, entries, path: Path) -> None:
     """Overlay the controllers' θ (with θ_ref), V and T on one scenario; written atomically."""
     import matplotlib
@@ -308,10 +294,7 @@ def plot_scenario(scenario_name: str, entries, path: Path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write(path, buf.getvalue())
+    save_figure(fig, path)
 
 
 def write_outputs(results, out: Path, plots: bool = True, machine: str = "", command: str = "") -> str:
@@ -319,17 +302,17 @@ def write_outputs(results, out: Path, plots: bool = True, machine: str = "", com
     header, rows = results_table(results)
     md = markdown(header, rows)
     note = f"Command: `{command}`  \nMachine: {machine}\n\n" if command or machine else ""
-    atomic_write(out / "results.md", note + md)
+    write_text(out / "results.md", note + md)
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(header)
     writer.writerows(rows)
-    atomic_write(out / "results.csv", buf.getvalue())
+    write_text(out / "results.csv", buf.getvalue())
     payload = [
         {"controller": j.controller, "scenario": j.scenario, "seed": j.seed, "scale": j.scale, "metrics": m}
         for j, m, _ in results
     ]
-    atomic_write(out / "results.json", json.dumps(_jsonable(payload), indent=1, allow_nan=False))
+    write_text(out / "results.json", json.dumps(_jsonable(payload), indent=1, allow_nan=False))
     if plots:
         by_scenario: dict[str, list] = {}
         for j, _, traj in results:

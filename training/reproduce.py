@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
+
+from sma_gym._io import write_text
 
 HELP = "run the paper's observer simulation study: Figs. 3-5 equivalents and RMSE tables"
 
@@ -35,19 +35,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="measurement-noise seed (default 0)")
     parser.add_argument("--no-mismatch", action="store_true", help="skip the ±20 %% mismatch runs")
-
-
-def write_text(path: Path, text: str) -> None:
-    """Atomically write ``text`` (temporary file beside ``path``, then ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def tables(rows: list[tuple[str, dict[str, dict[str, float]]]], label: str) -> tuple[str, str]:
