@@ -57,7 +57,7 @@ def phase_cooling(T, sigma, p):
 
 
 @_jit_inline
-def select_branch(x0, x1, x2, x3, x4, V, p):
+def select_branch(x1, x2, x3, x4, V, p):
     """The transformation branch at a state: HEATING, COOLING or NO_BRANCH (MODEL.md §2)."""
     T_dot = heat_rate(x2, V, p)
     sigma0_dot = -p[E_MOD] * p[R_OVER_L0] * x1 + p[THETA_TH] * T_dot
@@ -121,7 +121,7 @@ def rk4_step(x, mem, V, h, p):
     memories are re-based.
     """
     x0, x1, x2, x3, x4 = x[0], x[1], x[2], x[3], x[4]
-    branch = select_branch(x0, x1, x2, x3, x4, V, p)
+    branch = select_branch(x1, x2, x3, x4, V, p)
     m = mem[0] if branch == HEATING else mem[1]
     a0, a1, a2, a3, a4 = rates(x0, x1, x2, x3, V, branch, m, p)
     hh = 0.5 * h
