@@ -214,6 +214,12 @@ class PolicyController:
                 raise ValueError(f"unknown wrapper {name!r}; expected one of {KNOWN_WRAPPERS}")
         if self._agent_range is not None and voltage_range is None:
             raise ValueError("a chain with RescaleAction needs voltage_range=(low, high) in volts")
+        space = getattr(model, "action_space", None)
+        if self._agent_range is None and space is not None and float(np.min(space.low)) < 0.0:
+            raise ValueError(
+                f"the model acts in [{np.min(space.low)}, {np.max(space.high)}], not in volts: pass its "
+                "wrapper chain (RescaleAction) and voltage_range, or use PolicyController.load(folder)"
+            )
         self.voltage_range = None if voltage_range is None else tuple(float(v) for v in voltage_range)
         self._to_volts = None
         if self._agent_range is not None:

@@ -28,8 +28,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from sma_gym._io import write_text
 from training.evaluate import evaluate_folder, run_episode
-from training.rl_common import write_text
 from training.rl_plots import plot_learning_curves
 from training.train import TrainConfig, train
 

@@ -177,6 +177,9 @@ def test_resume_continues_the_step_count(tmp_path, algo):
     last = json.loads((first.out / "checkpoints" / "last.json").read_text())
     assert last["num_timesteps"] == first.num_timesteps == 128
     assert (last["replay_buffer"] is not None) == (algo == "sac")
+    # an evaluation recorded after the checkpoint (a crash before the next one) is dropped on resume
+    with (first.out / "evaluations.csv").open("a") as f:
+        f.write("192,1.0,99999.0\n")
     second = train(tiny_config(tmp_path, algo, n_timesteps=256), resume=True)
     assert second.num_timesteps == 256
     assert PolicySpec.read(second.out / "final").timesteps == 256
@@ -213,6 +216,18 @@ def test_policy_controller_rejects_unknown_chains():
         )
     with pytest.raises(ValueError, match="algo must be one of"):
         PolicySpec(algo="dqn", env_id="SMAArm-v0", voltage_range=(0.0, 5.0))
+
+
+def test_policy_controller_refuses_a_normalised_model_without_its_chain():
+    from types import SimpleNamespace
+
+    from gymnasium.spaces import Box
+
+    model = SimpleNamespace(action_space=Box(-1.0, 1.0, (1,)))
+    with pytest.raises(ValueError, match="not in volts"):
+        PolicyController(model)
+    volts = SimpleNamespace(action_space=Box(0.0, 5.0, (1,)))
+    assert PolicyController(volts).repeat == 1
 
 
 @pytest.mark.parametrize("name", ["ppo_ekfui", "td3_ekfui"])

@@ -139,7 +139,7 @@ def _plain(args: argparse.Namespace) -> int:
     print(f"{args.model} on task {args.task!r}:")
     print("\n".join(lines))
     if args.out is not None:
-        from training.rl_common import write_text
+        from sma_gym._io import write_text
 
         write_text(args.out / "evaluation.md", "\n".join(lines) + "\n")
         keys = list(asdict(rows[0]))

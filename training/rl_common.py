@@ -20,11 +20,12 @@ from typing import Any
 
 import yaml
 
+from sma_gym._io import current_umask
+
 __all__ = [
     "ALGOS",
     "HYPERPARAMS_DIR",
     "ZooConfig",
-    "atomic_write",
     "load_hyperparams",
     "make_env",
     "parse_assignment",
@@ -186,44 +187,44 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any], wrappers: Sequence[tupl
     return env
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def replace_folder(folder: str | Path, write: Callable[[Path], object]) -> Path:
+    """Call ``write(tmp)`` on a fresh temporary folder beside ``folder``, then swap it in.
 
-
-def atomic_write(path: str | Path, write: Callable[[Path], None], suffix: str = "") -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``.
-
-    ``suffix`` keeps an extension that the writer insists on (SB3 appends ``.zip`` otherwise).
+    Readers see the old folder or the new one, never a mix of their files (a model with the
+    other run's normalisation statistics): the old one is renamed aside first, then removed.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
-    os.close(fd)
+    import shutil
+
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
     try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
+        write(tmp)
+        os.chmod(tmp, 0o777 & ~current_umask())
+        old = None
+        if folder.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
+            os.replace(folder, old / folder.name)
+        os.replace(tmp, folder)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
         raise
-
-
-def write_text(path: str | Path, text: str) -> None:
-    """Atomically write ``text`` to ``path``."""
-    atomic_write(path, lambda tmp: tmp.write_text(text))
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return folder
 
 
 def save_policy(folder: str | Path, model: Any, vecnormalize: Any, spec: Any) -> None:
     """Write a policy folder that `controllers.PolicyController.load` reads: the model, the
-    VecNormalize statistics (if any) and, last, ``policy.json`` (a `PolicySpec`)."""
+    VecNormalize statistics (if any) and ``policy.json`` (a `PolicySpec`), swapped in whole."""
     import json
 
     from controllers.policy import POLICY_FILE
 
-    folder = Path(folder)
-    atomic_write(folder / spec.model_file, lambda tmp: model.save(tmp), suffix=".zip")
-    if spec.vecnormalize_file is not None:
-        atomic_write(folder / spec.vecnormalize_file, lambda tmp: vecnormalize.save(tmp))
-    write_text(folder / POLICY_FILE, json.dumps(spec.to_dict(), indent=2) + "\n")
+    def write(tmp: Path) -> None:
+        model.save(tmp / spec.model_file)
+        if spec.vecnormalize_file is not None:
+            vecnormalize.save(tmp / spec.vecnormalize_file)
+        (tmp / POLICY_FILE).write_text(json.dumps(spec.to_dict(), indent=2) + "\n")
+
+    replace_folder(folder, write)

@@ -37,7 +37,7 @@ def plot_learning_curves(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from training.rl_common import atomic_write
+    from sma_gym._io import atomic_write
 
     fig, ax = plt.subplots(figsize=(7.0, 4.0), constrained_layout=True)
     for (label, paths), color in zip(

@@ -24,16 +24,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sma_gym._io import atomic_write, write_text
 from training.rl_common import (
     ALGOS,
     OBS_WRAPPERS,
     ZooConfig,
-    atomic_write,
     load_hyperparams,
     make_env,
     parse_assignment,
+    replace_folder,
     save_policy,
-    write_text,
 )
 
 HELP = "train PPO, SAC or TD3 on an sma-gym env (hyperparameters from training/hyperparams/<algo>.yml)"
@@ -161,8 +161,9 @@ class _Checkpoints:
 
 
 def _callbacks(
-    config: TrainConfig, chain, zoo: ZooConfig, eval_env, checkpoints: _Checkpoints, off_policy, t0
-):
+    config: TrainConfig, chain, zoo: ZooConfig, eval_env, checkpoints: _Checkpoints, off_policy, t0,
+    resumed_at: int | None,
+):  # fmt: skip
     import numpy as np
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
@@ -211,8 +212,11 @@ def _callbacks(
         callback_after_eval=RecordEval(),
         verbose=config.verbose,
     )
+    # on resume, keep the evaluations up to the checkpoint (later ones came from a model that is
+    # gone: a crash after them); a fresh run starts a fresh table
     previous = out / "evaluations.csv"
-    lines = previous.read_text().splitlines()[1:] if previous.is_file() else []
+    lines = previous.read_text().splitlines()[1:] if resumed_at is not None and previous.is_file() else []
+    lines = [r for r in lines if int(r.split(",")[0]) <= (resumed_at or 0)]
     evaluator.rows = lines
     evaluator.best_mean_reward = max((float(r.split(",")[2]) for r in lines), default=-np.inf)
     return [evaluator, Checkpoint(max(config.checkpoint_freq // zoo.n_envs, 1))]
@@ -275,7 +279,8 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
         env.seed(config.seed + model.num_timesteps)  # fresh episodes after the resume point
 
     t0 = time.perf_counter()
-    callbacks = _callbacks(config, chain, zoo, eval_env, checkpoints, off_policy, t0)
+    resumed_at = None if last is None else int(model.num_timesteps)
+    callbacks = _callbacks(config, chain, zoo, eval_env, checkpoints, off_policy, t0, resumed_at)
     remaining = max(total - model.num_timesteps, 0)
     interrupted = False
     try:
@@ -371,14 +376,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def copy_policy(src: Path, dst: Path) -> None:
-    """Copy a policy folder file by file (each atomically, ``policy.json`` last)."""
+    """Copy a policy folder's files (model, statistics, ``policy.json``), swapped in whole."""
+    import shutil
+
     from controllers.policy import POLICY_FILE, PolicySpec
 
     spec = PolicySpec.read(src)
-    for name in (spec.model_file, spec.vecnormalize_file, POLICY_FILE):
-        if name is not None:
-            data = (src / name).read_bytes()
-            atomic_write(dst / name, lambda tmp, data=data: tmp.write_bytes(data))
+    names = [n for n in (spec.model_file, spec.vecnormalize_file, POLICY_FILE) if n is not None]
+    replace_folder(dst, lambda tmp: [shutil.copyfile(src / n, tmp / n) for n in names])
 
 
 def run(args: argparse.Namespace) -> int:
