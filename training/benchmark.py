@@ -87,6 +87,15 @@ def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", default_obser
     return gym.make(env_id, **kw)
 
 
+def policy_env(policy, scenario):
+    """The scenario's env for a saved policy: the policy's own env id and keywords, except those
+    the scenario sets; its observer keeps the tuning it was trained with (not the classic
+    controllers' ``OBSERVER_TUNING``)."""
+    own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in scenario_env_kwargs(scenario)}
+    env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
+    return make_env(scenario, env_id=env_id, default_observer=True, **own)
+
+
 def policy_folders(root: Path | None = None) -> dict[str, Path]:
     """``{"rl-<name>": folder}`` of every saved policy (a folder with policy.json) under ``root``
     (default ``POLICY_DIR``)."""
@@ -119,11 +128,7 @@ def build_controller(name: str, scenario, default_observer: bool = False):
 
         torch.set_num_threads(1)
         policy = controllers.PolicyController.load(folder)
-        # the policy's own env keywords stay, except those a scenario sets (as `sma-gym evaluate`),
-        # and its observer keeps the tuning it was trained with (not the classic controllers')
-        own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in scenario_env_kwargs(scenario)}
-        env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
-        return policy, make_env(scenario, env_id=env_id, default_observer=True, **own)
+        return policy, policy_env(policy, scenario)
     nominal = SMAArmEnv(params=nominal_params())
     builders = {
         "lqr": lambda: controllers.LQR.from_env(nominal),

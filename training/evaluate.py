@@ -73,16 +73,6 @@ def evaluate_folder(
         env.close()
 
 
-# env keywords that a benchmark scenario sets (the policy's own env keywords keep the rest)
-SCENARIO_KEYS = (
-    "task",
-    "episode_seconds",
-    "params",
-    "measurement_noise_std",
-    "terminate_on_over_temperature",
-)
-
-
 def evaluate_on_scenarios(path: Path, scenarios: list[str], seed: int = 0, scale: float = 1.0, label=None):
     """The policy in ``path`` through each benchmark scenario, with the benchmark's env, episode
     loop and metrics; returns ``[(Job, metrics, trajectory dict)]`` as `training.benchmark` does."""
@@ -94,13 +84,10 @@ def evaluate_on_scenarios(path: Path, scenarios: list[str], seed: int = 0, scale
 
     controller = PolicyController.load(path)
     name = label or benchmark.RL_PREFIX + Path(path).name
-    own = {k: v for k, v in controller.spec.env_kwargs.items() if k not in SCENARIO_KEYS}
     results = []
     for scenario_name in scenarios:
         scenario = make_scenario(scenario_name, seed=seed, params=benchmark.nominal_params(), scale=scale)
-        env = benchmark.make_env(
-            scenario, env_id="sma_gym:" + controller.env_id, default_observer=True, **own
-        )
+        env = benchmark.policy_env(controller, scenario)
         t0 = time.perf_counter()
         metrics, traj = benchmark.run_episode(controller, scenario, env, seed=seed)
         metrics["wall_s"] = time.perf_counter() - t0
