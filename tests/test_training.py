@@ -218,6 +218,16 @@ def test_policy_controller_rejects_unknown_chains():
         PolicySpec(algo="dqn", env_id="SMAArm-v0", voltage_range=(0.0, 5.0))
 
 
+def test_train_config_refuses_env_kwargs_it_cannot_record():
+    from sma_gym import SMAArmParams
+    from training.train import TrainConfig
+
+    with pytest.raises(ValueError, match="env_kwargs must be JSON"):
+        TrainConfig(algo="ppo", out=Path("unused"), env_kwargs={"params": SMAArmParams()})
+    ok = TrainConfig(algo="ppo", out=Path("unused"), env_kwargs={"params": {"h0": 30.0}})
+    assert ok.env_kwargs["params"]["h0"] == 30.0
+
+
 def test_policy_controller_refuses_a_normalised_model_without_its_chain():
     from types import SimpleNamespace
 

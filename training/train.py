@@ -76,6 +76,13 @@ class TrainConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if self.n_timesteps is not None and self.n_timesteps < 1:
             raise ValueError(f"n_timesteps must be >= 1, got {self.n_timesteps}")
+        try:  # the policy folder records them as JSON: refuse now, not after training
+            json.dumps(dict(self.env_kwargs), allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"env_kwargs must be JSON values (numbers, strings, lists, dicts; SMAArmParams as a dict "
+                f"of overrides), got {self.env_kwargs!r}: {exc}"
+            ) from None
         object.__setattr__(self, "out", Path(self.out))
 
 
