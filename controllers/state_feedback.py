@@ -301,7 +301,8 @@ class LQR(ScheduledStateFeedback):
             or not np.isfinite(Qm).all()
             or np.linalg.eigvalsh((Qm + Qm.T) / 2).min() < 0
         ):
-            raise ValueError(f"Q must be 4 non-negative weights or a 5×5 PSD matrix, got {Q!r}")
+            n = N_DESIGN
+            raise ValueError(f"Q must be {n} non-negative weights or a {n}×{n} PSD matrix, got {Q!r}")
         Rm = DEFAULT_R if R is None else R
         if not (isinstance(Rm, (int, float)) and math.isfinite(Rm) and Rm > 0):
             raise ValueError(f"R must be a finite number > 0 (1/V⁴), got {R!r}")
