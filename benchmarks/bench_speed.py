@@ -239,6 +239,52 @@ def bench_fresh(repeats: int) -> dict:
     return out
 
 
+MEMORY = """
+import sys, gymnasium as gym, numpy as np
+import sma_gym
+def make(n, env_id):
+    if n == 0:
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        for _ in range(100):
+            env.step(np.array([2.0], dtype=np.float32))
+    else:
+        env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+        env.reset(seed=0)
+        for _ in range(100):
+            env.step(np.full((n, 1), 2.0, dtype=np.float32))
+    return env
+def peak_mb():  # VmHWM: this process's peak resident memory (ru_maxrss would carry the parent's)
+    with open("/proc/self/status") as f:
+        return next(float(line.split()[1]) for line in f if line.startswith("VmHWM")) / 1024
+warm = make(1, sys.argv[2]), make(0, sys.argv[2])  # compiled code, imports: the baseline
+base = peak_mb()
+env = make(int(sys.argv[1]), sys.argv[2])
+print(base, peak_mb())
+"""
+
+
+def bench_memory() -> dict:
+    """Peak resident memory (MB, Linux VmHWM) of a fresh process: the baseline (imports,
+    compiled code, one small env) and the increase for a scalar env and for 4096 arms, per arm."""
+    out = {}
+    for name, n, env_id in (
+        ("SMAArm-v0", 0, ARM),
+        ("SMAArm-v0 vector N=4096", 4096, ARM),
+        ("SMAArmEstimated-v0 vector N=4096", 4096, ESTIMATED),
+    ):
+        cmd = [sys.executable, "-c", MEMORY, str(n), env_id]
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env, cwd=ROOT)
+        base, peak = (float(v) for v in done.stdout.split()[:2])
+        out[name] = {
+            "baseline_mb": base,
+            "increase_mb": peak - base,
+            "per_arm_kb": (peak - base) * 1024 / max(n, 1),
+        }
+    return out
+
+
 # 5. SB3 PPO ---------------------------------------------------------------------------------
 def bench_ppo(n_envs: int, timesteps: int, repeats: int) -> dict:
     import torch
@@ -357,6 +403,16 @@ def markdown(results: dict) -> str:
         for name, row in results["fresh_process"].items():
             if isinstance(row, dict):
                 lines.append(f"| {name} | {row['import_s']:.3f} | {row['first_step_s']:.3f} |")
+    if "memory" in results:
+        lines += [
+            "",
+            "| peak memory, fresh process | baseline (MB) | increase (MB) | per arm (kB) |",
+            "|---|---:|---:|---:|",
+        ]
+        for name, row in results["memory"].items():
+            lines.append(
+                f"| {name} | {row['baseline_mb']:.0f} | {row['increase_mb']:.1f} | {row['per_arm_kb']:.1f} |"
+            )
     if "ppo" in results:
         p = results["ppo"]
         c = p["config"]
@@ -427,6 +483,7 @@ def main(argv: list[str] | None = None) -> dict:
     results["observer"] = bench_observer(args.repeats, max(1000, args.scalar_steps), max(args.sizes))
     if not args.skip_fresh:
         results["fresh_process"] = bench_fresh(max(1, min(args.repeats, 3)))
+        results["memory"] = bench_memory()
     if not args.skip_ppo and args.ppo_timesteps > 0:
         results["ppo"] = bench_ppo(16, args.ppo_timesteps, max(1, min(args.repeats, 2)))
     results["load_end"] = round(os.getloadavg()[0], 2)
