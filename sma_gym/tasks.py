@@ -35,7 +35,7 @@ class Reference:
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         k = np.searchsorted(self.times, t, side="right") - 1
-        value = self.levels[np.clip(k, 0, len(self.levels) - 1)]
+        value = self.levels[np.maximum(k, 0)]  # k <= len - 1 always; -1 only before times[0]
         if self.amplitude:
             value = value - self.amplitude * np.cos(2.0 * np.pi * t / self.period)
         return value
