@@ -338,7 +338,8 @@ class SMAArmEnv(gym.Env):
         self._k = 0
         self._voltage = 0.0
         self._xi_rate = 0.0
-        return self._observation(), self._info()
+        ref = self._reference_now()
+        return self._observation(ref), self._info(ref)
 
     def step(self, action):
         if self._noise_rng is None:
@@ -354,9 +355,10 @@ class SMAArmEnv(gym.Env):
         over = x[2] > p.T_max
         terminated = bool(over and self.terminate_on_over_temperature)
         truncated = self._k >= self.max_steps
-        error = x[0] - self._ref_values[min(self._k, self.max_steps)]
+        ref = self._reference_now()
+        error = x[0] - ref
         reward = step_reward(error, voltage, x[2], terminated, self.reward_weights, p.V_max, p.T_max)
-        return self._observation(), reward, terminated, truncated, self._info()
+        return self._observation(ref), reward, terminated, truncated, self._info(ref)
 
     # ------------------------------------------------------------------------------------
     def _applied_voltage(self, action) -> float:
@@ -381,18 +383,21 @@ class SMAArmEnv(gym.Env):
             self._noise = self._noise_rng.standard_normal(NOISE_CHUNK)
         return self.measurement_noise_std * self._noise[i]
 
-    def _observation(self) -> np.ndarray:
+    def _reference_now(self) -> float:
+        """θ_ref (rad) at the present step (held at the last value past truncation)."""
+        return float(self._ref_values[min(self._k, self.max_steps)])
+
+    def _observation(self, ref: float) -> np.ndarray:
         theta = self._x[0] + self._measurement_noise()
-        ref = self._ref_values[min(self._k, self.max_steps)]
         # Clipping to [-π, π] before the float32 cast gives the same float32 as clipping after.
         pi = math.pi
         return np.array([min(max(theta, -pi), pi), min(max(ref, -pi), pi)], dtype=np.float32)
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, ref: float) -> dict[str, Any]:
         return {
             "state": self._x.copy(),
             "martensite_rate": self._xi_rate,
-            "reference": float(self._ref_values[min(self._k, self.max_steps)]),
+            "reference": ref,
             "voltage": self._voltage,
             "time": self._k * self.dt,
             "over_temperature": bool(self._x[2] > self.episode_params.T_max),
@@ -403,5 +408,5 @@ class SMAArmEnv(gym.Env):
             return None
         from sma_gym.render import render_arm
 
-        ref = float(self._ref_values[min(self._k, self.max_steps)])
+        ref = self._reference_now()
         return render_arm(self._x[0], ref, self._x[2], self.episode_params)
