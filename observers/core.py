@@ -337,18 +337,6 @@ def run_filter_covariances(x, P, mem, ys, Vs, cfg, p, covs):
 
 
 @_jit
-def estimate_vector(x, mem):
-    """A new SI estimate ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` (5,)."""
-    out = np.empty(5)
-    out[0] = x[0]
-    out[1] = x[1]
-    out[2] = x[2]
-    out[3] = x[3] * SIGMA_SCALE
-    out[4] = x[4] if x.shape[0] == 5 else mem[MEM_D]
-    return out
-
-
-@_jit
 def estimate_arrays(x, P, mem):
     """Freshly allocated ``(est, std)`` of :func:`write_estimate`."""
     est = np.empty(5)

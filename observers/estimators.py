@@ -267,7 +267,7 @@ class Estimator:
     @property
     def estimate(self) -> np.ndarray:
         """The present ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` (a new array)."""
-        return core.estimate_vector(self._x, self._mem)
+        return core.estimate_arrays(self._x, self._P, self._mem)[0]
 
     @property
     def estimate_std(self) -> np.ndarray:
