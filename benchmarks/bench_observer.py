@@ -74,7 +74,7 @@ def env_cost(env_id: str, n_steps: int, repeats: int, **kwargs) -> float:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
     )
     parser.add_argument("--steps", type=int, default=8000)
     parser.add_argument("--repeats", type=int, default=5)

@@ -1,4 +1,4 @@
-"""The speed benchmarks of issue 6, in one process on one machine; writes ``results.json``/``.md``.
+"""The speed benchmarks and their targets, in one process on one machine; writes ``results.json``/``.md``.
 
 Usage: ``PYTHONPATH=. python benchmarks/bench_speed.py [--repeats R] [--sizes 1 64 1024 4096]
 [--skip-ppo] [--out benchmarks/results]``. ``--quick`` runs a small version (for the tests).
@@ -442,7 +442,7 @@ def update_doc(path: Path, table: str) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
     )
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--scalar-steps", type=int, default=20_000)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["POLICY_FILE", "HistoryBuffer", "PolicyController", "PolicySpec", "oracle_observation"]
+__all__ = ["POLICY_FILE", "HistoryBuffer", "PolicyController", "PolicySpec", "make_env", "oracle_observation"]
 
 POLICY_FILE = "policy.json"
 SPEC_FORMAT = 1
@@ -41,6 +41,23 @@ def check_count(name: str, value: Any, low: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+def make_env(env_id: str, **kwargs: Any):
+    """``gym.make(env_id, **kwargs)`` with the episode length given once: ``episode_seconds``
+    becomes gym.make's ``max_episode_steps`` (the env's own count, round(seconds / dt)), so the
+    TimeLimit ends each episode there and the env leaves truncation to it."""
+    import gymnasium as gym
+
+    import sma_gym  # noqa: F401 - registers the ids
+
+    if kwargs.get("episode_seconds") is not None:
+        from sma_gym.env import EnvSettings
+
+        length = {k: kwargs.pop(k) for k in ("episode_seconds", "max_episode_steps") if k in kwargs}
+        periods = {k: kwargs[k] for k in ("dt", "sim_dt") if k in kwargs}
+        kwargs["max_episode_steps"] = EnvSettings.create(**length, **periods).max_steps
+    return gym.make(env_id, **kwargs)
 
 
 def oracle_observation(info: Mapping[str, Any]) -> np.ndarray:
@@ -268,12 +285,8 @@ class PolicyController:
 
     def make_env(self, **overrides: Any):
         """The plant-rate env the policy was trained on, with ``overrides`` of its keywords
-        (e.g. a benchmark scenario's ``task`` or ``params``)."""
-        import gymnasium as gym
-
-        import sma_gym  # noqa: F401 - registers the ids
-
-        return gym.make(self.env_id, **{**self.spec.env_kwargs, **overrides})
+        (e.g. a benchmark scenario's ``task`` or ``params``); its length as `make_env` gives it."""
+        return make_env(self.env_id, **{**self.spec.env_kwargs, **overrides})
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the held action and the observation history (the policy itself is deterministic)."""

@@ -1,4 +1,4 @@
-"""Numba-compiled filter arithmetic of the observers (MODEL.md §3): pure functions on arrays.
+"""Numba-compiled filter arithmetic of the observers (docs/model.md §3): pure functions on arrays.
 
 One implementation serves every estimator: the EKF-UI of the paper, the plain EKF (d̂ ≡ 0) and
 the augmented-state EKF (ξ̇ carried as a random-walk fifth state). The dimension n of the state
@@ -19,7 +19,8 @@ The wrappers in :mod:`observers.estimators` convert to and from SI.
 
 :func:`filter_step` does one control interval in place and returns an event code
 (``EVENT_NONE``, ``EVENT_GATED``, ``EVENT_REINIT``, or ``EVENT_BAD_INPUT`` for a non-finite
-voltage or measurement, which changes nothing).
+voltage or measurement, which changes nothing). A finite voltage outside [0, V_max] is clipped
+to it, as the plant's supply does (``cfg[CFG_VMAX]``).
 """
 
 from __future__ import annotations
@@ -58,8 +59,8 @@ N_MEM = 3
 EVENT_NONE, EVENT_GATED, EVENT_REINIT, EVENT_BAD_INPUT = 0, 1, 2, -1
 
 # cfg layout: scalars, then three blocks of n entries (Q per sub-step, P0 diagonal, x0)
-CFG_H, CFG_NSUB, CFG_R, CFG_RHO, CFG_EPS, CFG_GATE, CFG_MAXREJ, CFG_UI = 0, 1, 2, 3, 4, 5, 6, 7
-CFG_BLOCKS = 8
+CFG_H, CFG_NSUB, CFG_R, CFG_RHO, CFG_EPS, CFG_GATE, CFG_MAXREJ, CFG_UI, CFG_VMAX = 0, 1, 2, 3, 4, 5, 6, 7, 8
+CFG_BLOCKS = 9
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -76,11 +77,13 @@ def make_config(
     q_interval: np.ndarray,
     p0_diag: np.ndarray,
     x0: np.ndarray,
+    v_max: float = math.inf,
 ) -> np.ndarray:
     """The cfg vector of :func:`filter_step`; ``q_interval``, ``p0_diag``, ``x0`` in internal units.
 
     ``rho`` = 0 turns the sliding-mode unknown input off (plain EKF). The per-interval Q is spread
-    evenly over the ``n_substeps`` Euler sub-steps of length dt / n_substeps.
+    evenly over the ``n_substeps`` Euler sub-steps of length dt / n_substeps. Voltages are
+    clipped to [0, ``v_max``] (V).
     """
     cfg = np.zeros(CFG_BLOCKS + 3 * n)
     cfg[CFG_H] = dt / n_substeps
@@ -91,6 +94,7 @@ def make_config(
     cfg[CFG_GATE] = gate
     cfg[CFG_MAXREJ] = max_rejections
     cfg[CFG_UI] = 1.0 if (n == 4 and rho > 0.0) else 0.0
+    cfg[CFG_VMAX] = v_max
     cfg[CFG_BLOCKS : CFG_BLOCKS + n] = np.asarray(q_interval, dtype=np.float64) / n_substeps
     cfg[CFG_BLOCKS + n : CFG_BLOCKS + 2 * n] = p0_diag
     cfg[CFG_BLOCKS + 2 * n : CFG_BLOCKS + 3 * n] = x0
@@ -120,7 +124,7 @@ def model_rates(th, om, T, s, V, p):
 
 @_jit
 def model_jacobian(x, h, p, F):
-    """F = I + h·A of one Euler sub-step at ``x`` (MODEL.md §3), written into ``F`` (n, n)."""
+    """F = I + h·A of one Euler sub-step at ``x`` (docs/model.md §3), written into ``F`` (n, n)."""
     n = x.shape[0]
     for i in range(n):
         for j in range(n):
@@ -258,14 +262,17 @@ def _all_finite(x, P):
 def filter_step(x, P, mem, y, V, cfg, p):
     """One control interval of the EKF-UI / EKF / augmented EKF, in place; returns an event code.
 
-    Time update with the held d̂ (paper eq. 6), innovation e = y − θ̂_{k+1|k} (eq. 7), normalised
-    by √(P_θθ + R). If |e|/√S exceeds ``gate`` (> 0) the update is skipped (EVENT_GATED); after
-    ``max_rejections`` gated steps in a row, or if the estimate stops being finite, the filter
-    restarts from y (EVENT_REINIT). Otherwise the Joseph-form update (eq. 5) and, with the
-    unknown input on, d̂ = −ρ sat(e, ε) for the next interval (eqs. 11–12).
+    A non-finite ``y`` or ``V`` returns EVENT_BAD_INPUT and changes nothing; V is clipped to
+    [0, V_max] (the model is even in V: −5 V would heat like +5 V). Time update with the held d̂
+    (paper eq. 6), innovation e = y − θ̂_{k+1|k} (eq. 7), normalised by √(P_θθ + R). If |e|/√S
+    exceeds ``gate`` (> 0) the update is skipped (EVENT_GATED); after ``max_rejections`` gated
+    steps in a row, or if the estimate stops being finite, the filter restarts from y
+    (EVENT_REINIT). Otherwise the Joseph-form update (eq. 5) and, with the unknown input on,
+    d̂ = −ρ sat(e, ε) for the next interval (eqs. 11–12).
     """
     if not (math.isfinite(y) and math.isfinite(V)):
         return EVENT_BAD_INPUT
+    V = min(max(V, 0.0), cfg[CFG_VMAX])
     predict(x, P, mem[MEM_D], V, cfg, p)
     e = y - x[0]
     S = P[0, 0] + cfg[CFG_R]

@@ -1,21 +1,28 @@
 """The estimators: thin Python wrappers over the compiled filter step of :mod:`observers.core`.
 
-All share one interface (DESIGN.md): ``Estimator(params=SMAArmParams(), dt=0.01, **tuning)``,
+All share one interface (docs/api.md): ``Estimator(params=SMAArmParams(), dt=0.01, **tuning)``,
 ``reset(x0=None, P0=None)``, ``step(voltage, measured_angle) -> [θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` and the
 covariance ``P`` (4×4, SI). The tuning keywords are fields of a frozen dataclass
-(:class:`KalmanTuning`, :class:`SlidingModeTuning`) whose defaults were tuned for ``dt = 0.01 s``
-with ``scripts/tune_observer.py`` on the study of ``sma-gym reproduce``.
+(:class:`KalmanTuning`, :class:`SlidingModeTuning`). The default Q, ρ and ε are the winners of
+``scripts/tune_observer.py`` (dt = 0.01 s, on the study of ``sma-gym reproduce``); P0 is not
+searched: its default is for a start at the known cold equilibrium, as in the estimated env.
 
 - :class:`EKFUI`: the paper's EKF with the sliding-mode unknown input d̂ = −ρ sat(e, ε);
 - :class:`EKF`: the same filter with d̂ ≡ 0 (what the unknown-input estimate buys);
 - :class:`AugmentedEKF`: beyond the paper, ξ̇ carried as a random-walk fifth state, so the
   Kalman gain (not a fixed sliding-mode gain) decides how much of the innovation is transformation.
+
+Inputs are checked as the env checks its action: a voltage outside [0, V_max] (of the observer's
+params) is clipped to it, a non-finite voltage or angle raises ``ValueError``, one that is not a
+number ``TypeError``. A tuning whose prediction is known to diverge is refused at construction
+(the rules under ``KalmanTuning.n_substeps`` and :class:`SlidingModeTuning`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -24,6 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from observers import core
+from sma_gym.env import real_array
 from sma_gym.params import SMAArmParams, as_params
 
 __all__ = [
@@ -39,25 +47,49 @@ __all__ = [
 ]
 
 EULER_STEP_MAX = 1e-3  # s: the longest Euler sub-step used by default (stability bound ≈ 15 ms)
+# The Euler prediction may amplify a mode of the model's linearisation by at most this factor
+# per control interval: the measurement update absorbs that much (on the study, 1.2 diverged).
+EULER_GROWTH_MAX = 1.1
+# The most of the whole transformation (Δξ = 1) that d̂ may claim in one interval, rho·dt.
+SLIDING_STEP_MAX = 0.2
+MAX_SUBSTEPS = 100_000  # Euler sub-steps per interval: 100 s at 1 ms, ≈ 5 ms of compute per step
+
+
+def _real(name: str, value: Any) -> float:
+    """``value`` as a float: a real number (Python or numpy scalar), not a bool, else TypeError."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    return float(value)
 
 
 def _diagonal(name: str, value: Any, n: int) -> tuple[float, ...]:
-    arr = np.asarray(value, dtype=np.float64)
+    arr = real_array(value, name, f"{n} finite variances >= 0 (a diagonal)")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be {n} finite variances >= 0 (a diagonal), got {value!r}")
     if arr.shape == (n, n):
         if np.any(arr - np.diag(np.diag(arr))):
             raise ValueError(f"{name} must be diagonal (give its {n} diagonal entries), got {value!r}")
         arr = np.diag(arr)
-    if arr.shape != (n,) or not np.isfinite(arr).all() or np.any(arr < 0):
+    if arr.shape != (n,) or np.any(arr < 0):
         raise ValueError(f"{name} must be {n} finite variances >= 0 (a diagonal), got {value!r}")
     return tuple(float(v) for v in arr)
 
 
 def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
-    if not ok or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+    number = _real(name, value)
+    if not math.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
-    return float(value)
+    return number
+
+
+def _input(name: str, value: Any) -> float:
+    """A voltage or angle given to ``step``: a real number or a one-element numeric array."""
+    if type(value) is float:
+        return value
+    if isinstance(value, np.ndarray) and value.size == 1 and value.dtype.kind in "iuf":
+        return float(value.reshape(-1)[0])
+    return _real(name, value)
 
 
 @dataclass(frozen=True)
@@ -67,8 +99,16 @@ class KalmanTuning:
     - ``Q``: process-noise variances per control interval, the diagonal of Q (4 entries:
       rad², (rad/s)², °C², Pa²; 5 for the augmented EKF, the last in (1/s)²);
     - ``R``: measurement-noise variance (rad²);
-    - ``P0``: the initial covariance diagonal (same units as Q);
-    - ``n_substeps``: Euler sub-steps per interval (None: ⌈dt / 1 ms⌉, 10 at dt = 0.01 s);
+    - ``P0``: the initial covariance diagonal (same units as Q); its P0_T = 1e-4 °C² is for a
+      start at the known cold equilibrium, as in the estimated env (a larger P0_T lets T̂ absorb
+      the unmodelled transformation); give a larger one when T̂ starts off the truth;
+    - ``n_substeps``: Euler sub-steps per interval, at most 1e5 (None: ⌈dt / 1 ms⌉, 10 at
+      dt = 0.01 s, doubled while the rule below fails). The estimator refuses (``ValueError``)
+      sub-steps whose prediction amplifies a mode of its model, linearised at the cold
+      equilibrium, by more than ``EULER_GROWTH_MAX`` = 1.1 per interval
+      (:meth:`Estimator.euler_growth`): forward Euler is unstable on the wire–arm mode
+      (ω_n ≈ 61 rad/s, ζ ≈ 0.47) beyond a 15 ms sub-step, and on the study a growth of 1.2 per
+      interval diverged (θ̂ ≈ 1e106° at one 30 ms sub-step);
     - ``gate``: innovations beyond ``gate`` standard deviations √(P_θθ + R) are not used (0: off;
       the default 100 leaves room for the ≈ 28 σ innovations at the end of a 5 V pulse);
     - ``max_rejections``: that many gated steps in a row restart the filter from the measurement.
@@ -76,7 +116,7 @@ class KalmanTuning:
 
     Q: Sequence[float] = (1e-10, 1e-3, 1e-10, 1e10)
     R: float = 1e-6
-    P0: Sequence[float] = (1e-4, 1e-4, 1.0, 1e14)
+    P0: Sequence[float] = (1e-4, 1e-4, 1e-4, 1e14)
     n_substeps: int | None = None
     gate: float = 100.0
     max_rejections: int = 5
@@ -104,8 +144,16 @@ class KalmanTuning:
 class SlidingModeTuning(KalmanTuning):
     """:class:`KalmanTuning` plus the sliding-mode unknown input d̂ = −ρ sat(e, ε):
     ``rho`` (1/s, the bound on |d̂|) and ``epsilon`` (rad, the boundary layer). The slope ρ/ε is
-    what matters: on the study 25–40 (s·rad)⁻¹ meets the issue's figures, 50 loses the d̂–ξ̇
-    correlation and 100 chatters (σ̂ lost); see ``docs/observers.md``."""
+    what matters for accuracy: on the study 25–40 (s·rad)⁻¹ meets the accuracy targets, 50 loses
+    the d̂–ξ̇ correlation and 100 chatters (σ̂ lost); see ``docs/observers.md``.
+
+    ρ decides stability. Held over an interval, d̂ claims ρ·dt of the whole transformation
+    (ξ from 1 to 0) and moves σ̂ by up to |Ω| ρ dt (22 MPa at the defaults); the wire's fastest
+    transformation, at 5 V, is ≈ 1.5 s⁻¹. The estimator refuses ρ·dt > ``SLIDING_STEP_MAX`` =
+    0.2 (ρ ≤ 20 s⁻¹ at dt = 10 ms) with ``ValueError``: on the study the θ̂ error grows in
+    proportion to ρ once ρ·dt passes ≈ 0.06 (gated innovations, flagged) and reaches the arm's
+    whole stroke (≈ 70°) near 0.4 (ρ = 1e9: θ̂ off by 1e9°). ε > 0 is free: a tiny ε (bang-bang
+    d̂) costs accuracy, not stability."""
 
     rho: float = 2.0
     epsilon: float = 0.06
@@ -121,7 +169,7 @@ class AugmentedTuning(KalmanTuning):
     """:class:`KalmanTuning` of the 5-state augmented EKF ``[θ, ω, T, σ, ξ̇]``."""
 
     Q: Sequence[float] = (1e-10, 1e-3, 1e-10, 1e8, 1e-4)
-    P0: Sequence[float] = (1e-4, 1e-4, 1.0, 1e14, 1e-2)
+    P0: Sequence[float] = (1e-4, 1e-4, 1e-4, 1e14, 1e-2)
 
     N_STATES: ClassVar[int] = 5
 
@@ -140,7 +188,7 @@ class Estimator:
         **tuning: Any,
     ) -> None:
         self.params = as_params(params)
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < math.inf:
+        if not 0 < _real("dt", dt) < math.inf:
             raise ValueError(f"dt must be a finite control period in s > 0, got {dt!r}")
         self.dt = float(dt)
         names = {f.name for f in dataclasses.fields(self.TUNING)}
@@ -152,10 +200,11 @@ class Estimator:
         self.tuning = self.TUNING(**tuning)
         t = self.tuning
         self.n_states = t.N_STATES
-        self.n_substeps = t.n_substeps or max(1, math.ceil(self.dt / EULER_STEP_MAX - 1e-9))
         self._p = self.params.core_vector()
         self._scale = np.ones(self.n_states)
         self._scale[3] = core.SIGMA_SCALE
+        self.n_substeps = self._stable_substeps(t.n_substeps)
+        self._check_sliding_mode(getattr(t, "rho", 0.0))
         x0 = self.default_initial_state()
         self._cfg = core.make_config(
             self.n_states,
@@ -169,12 +218,58 @@ class Estimator:
             np.asarray(t.Q) / self._scale**2,
             np.asarray(t.P0) / self._scale**2,
             x0 / self._scale,
+            self.params.V_max,
         )
         self._x = np.zeros(self.n_states)
         self._P = np.zeros((self.n_states, self.n_states))
         self._mem = np.zeros(core.N_MEM)
         self.last_event = core.EVENT_NONE
         self.reset()
+
+    def euler_growth(self, n_substeps: int) -> float:
+        """How much one control interval of the Euler prediction, ``n_substeps`` sub-steps of
+        h = dt / n_substeps, amplifies the fastest-growing mode of the model linearised at its
+        cold equilibrium: max |eig(I + h A)| ** n_substeps (≤ 1: stable)."""
+        F = np.zeros((self.n_states, self.n_states))
+        core.model_jacobian(self.default_initial_state() / self._scale, self.dt / n_substeps, self._p, F)
+        log_growth = n_substeps * math.log(max(float(np.abs(np.linalg.eigvals(F)).max()), 1e-300))
+        return math.exp(log_growth) if log_growth < 700.0 else math.inf
+
+    def _stable_substeps(self, requested: int | None) -> int:
+        """``requested`` if its Euler growth is at most EULER_GROWTH_MAX, else ValueError; None:
+        the first of ⌈dt / EULER_STEP_MAX⌉ and its doublings (up to 64×) that is."""
+        default = max(1, math.ceil(self.dt / EULER_STEP_MAX - 1e-9))
+        n = requested or default
+        if n > MAX_SUBSTEPS:
+            name = "n_substeps" if requested else f"dt={self.dt} s (⌈dt / {EULER_STEP_MAX} s⌉ sub-steps)"
+            raise ValueError(f"{name}: at most {MAX_SUBSTEPS} Euler sub-steps per control interval, got {n}")
+        while requested is None and self.euler_growth(n) > EULER_GROWTH_MAX and n < 64 * default:
+            n *= 2
+        growth = self.euler_growth(n)
+        if growth <= EULER_GROWTH_MAX:
+            return n
+        enough = n
+        while self.euler_growth(enough) > EULER_GROWTH_MAX and enough < 2**20:
+            enough *= 2
+        raise ValueError(
+            f"n_substeps={n} at dt={self.dt} s: the Euler prediction (sub-steps of {self.dt / n:.3g} s) "
+            f"amplifies a mode of the observer's model by {growth:.4g} per control interval "
+            f"(max |eig(I + h A)|^n_substeps at the cold equilibrium); above {EULER_GROWTH_MAX} the "
+            f"estimate diverges: use more sub-steps (n_substeps={enough} gives "
+            f"{self.euler_growth(enough):.4g}), a shorter dt or more damping (params b, c_s)"
+        )
+
+    def _check_sliding_mode(self, rho: float) -> None:
+        """Refuse a sliding-mode bound that lets d̂ claim more than SLIDING_STEP_MAX of the whole
+        transformation in one control interval (``rho · dt``)."""
+        if rho * self.dt > SLIDING_STEP_MAX:
+            kick = abs(self.params.Omega) * rho * self.dt / 1e6
+            raise ValueError(
+                f"rho={rho} 1/s at dt={self.dt} s lets d̂ claim rho·dt = {rho * self.dt:.3g} of the whole "
+                f"transformation in one control interval (σ̂ moved by up to |Omega|·rho·dt = {kick:.3g} MPa); "
+                f"it must be at most {SLIDING_STEP_MAX} (rho <= {SLIDING_STEP_MAX / self.dt:.4g} 1/s at this "
+                "dt): beyond it the sliding mode chatters and the estimate is lost"
+            )
 
     # ------------------------------------------------------------------------------------
     def default_initial_state(self) -> np.ndarray:
@@ -188,20 +283,21 @@ class Estimator:
         Returns the estimate."""
         x = self.default_initial_state()
         if x0 is not None:
-            v = np.asarray(x0, dtype=np.float64)
+            v = real_array(x0, "x0", "4 finite numbers [θ, ω, T, σ (Pa)]")
             if v.shape not in ((4,), (self.n_states,)) or not np.isfinite(v).all():
                 raise ValueError(f"x0 must be 4 finite numbers [θ, ω, T, σ (Pa)], got {x0!r}")
             x[: v.shape[0]] = v
         if P0 is None:
             P = np.diag(np.asarray(self.tuning.P0))
         else:
-            P = np.array(P0, dtype=np.float64)
+            P = real_array(P0, "P0", "a finite symmetric positive definite matrix (SI)").copy()
             n = self.n_states
             if P.shape != (n, n) or not np.isfinite(P).all() or not np.allclose(P, P.T):
                 raise ValueError(f"P0 must be a finite symmetric {n}×{n} matrix (SI), got {P0!r}")
             if not (np.diag(P) > 0).all():
                 raise ValueError(f"P0 must be positive definite, got the diagonal {np.diag(P)!r}")
-            if np.linalg.eigvalsh(P / np.sqrt(np.outer(np.diag(P), np.diag(P)))).min() <= 0:
+            root = np.sqrt(np.diag(P))
+            if np.linalg.eigvalsh(P / root[:, None] / root[None, :]).min() <= 0:
                 raise ValueError("P0 must be positive definite")
         self._x[:] = x / self._scale
         self._P[:] = P / np.outer(self._scale, self._scale)
@@ -212,16 +308,18 @@ class Estimator:
     def step(self, voltage: float, measured_angle: float) -> np.ndarray:
         """One control interval: ``voltage`` (V) applied over it, ``measured_angle`` (rad) at its
         end. Returns ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]``; see ``last_event`` for a gated or re-initialised
-        innovation. A non-finite voltage or angle raises ``ValueError``."""
+        innovation. The voltage is clipped to [0, V_max] of the observer's params, as the env's
+        supply clips its action (the model heats with V², so −5 V would act as +5 V). Each input
+        is a real number or a one-element numeric array: others raise ``TypeError``, a non-finite
+        voltage or angle ``ValueError`` (the estimate is left as it was)."""
         self.advance(voltage, measured_angle)
         return self.estimate
 
     def advance(self, voltage: float, measured_angle: float) -> int:
         """:meth:`step` without building the estimate array: returns the event code
         (``core.EVENT_NONE``, ``EVENT_GATED`` or ``EVENT_REINIT``)."""
-        event = core.filter_step(
-            self._x, self._P, self._mem, float(measured_angle), float(voltage), self._cfg, self._p
-        )
+        V, y = _input("voltage", voltage), _input("measured_angle", measured_angle)
+        event = core.filter_step(self._x, self._P, self._mem, y, V, self._cfg, self._p)
         if event == core.EVENT_BAD_INPUT:
             raise ValueError(
                 f"measured_angle and voltage must be finite, got measured_angle={measured_angle!r}, "
@@ -233,11 +331,12 @@ class Estimator:
     def run(self, voltages: np.ndarray, measurements: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`step` over whole sequences in one compiled loop, from the present state.
 
-        ``voltages[k]`` is applied over interval k and ``measurements[k]`` taken at its end.
-        Returns ``estimate`` (N, 5 SI), ``std`` (N, 4 SI) and ``event`` (N,) arrays.
+        ``voltages[k]`` is applied over interval k (clipped to [0, V_max] as in :meth:`step`) and
+        ``measurements[k]`` taken at its end. Returns ``estimate`` (N, 5 SI), ``std`` (N, 4 SI)
+        and ``event`` (N,) arrays.
         """
-        Vs = np.ascontiguousarray(voltages, dtype=np.float64)
-        ys = np.ascontiguousarray(measurements, dtype=np.float64)
+        Vs = np.ascontiguousarray(real_array(voltages, "voltages", "a 1-D array of volts"))
+        ys = np.ascontiguousarray(real_array(measurements, "measurements", "a 1-D array of angles (rad)"))
         if Vs.shape != ys.shape or Vs.ndim != 1:
             raise ValueError(
                 f"voltages and measurements must be 1-D of one length, got {Vs.shape}, {ys.shape}"
@@ -294,7 +393,7 @@ class EKFUI(Estimator):
     Estimates ``[θ, ω, T, σ]`` from the angle alone with ξ̇ as the unknown input d through
     φ = [0, 0, 0, Ω Ts]ᵀ, d̂ = −ρ sat(e₁, ε) from the last innovation, held over the interval.
     Defaults (dt = 0.01 s): Q = diag(1e-10, 1e-3, 1e-10, 1e10), R = 1e-6, P0 = diag(1e-4, 1e-4,
-    1, 1e14), ρ = 2 s⁻¹, ε = 0.06 rad, 10 Euler sub-steps, gate 100 σ.
+    1e-4, 1e14), ρ = 2 s⁻¹, ε = 0.06 rad, 10 Euler sub-steps, gate 100 σ.
     """
 
     TUNING = SlidingModeTuning
@@ -319,10 +418,12 @@ class AugmentedEKF(Estimator):
 
 ESTIMATORS: dict[str, type[Estimator]] = {"ekf_ui": EKFUI, "ekf": EKF, "aekf": AugmentedEKF}
 
-# EKF-UI tuning for closed-loop use (`scripts/tune_observer.py --transformation`): a larger Q_σ and
-# a gentler sliding-mode slope keep T̂ within ≈ 0.6 °C through a sustained transformation, where
-# the defaults (tuned on the paper's study) let it lag ≈ 4.6 °C, at the price of a slower start
-# from a wrong T (study T RMSE 0.77 vs 0.21 °C). Use as ``EKFUI(**EKFUI_CLOSED_LOOP)`` or
+# EKF-UI tuning for closed-loop use with a free T̂ (`scripts/tune_observer.py --transformation`).
+# With the study's P0_T = 1 °C² (observers.study.STUDY_P0, for a start off the true T), a larger
+# Q_σ and a gentler sliding-mode slope keep T̂ within ≈ 0.6 °C through a sustained transformation,
+# where the default Q, ρ and ε let it lag ≈ 4.6 °C, at the price of a slower start from a wrong T
+# (study T RMSE 0.77 vs 0.21 °C). With the default P0 (P0_T = 1e-4 °C²) T̂ stays on the thermal
+# model under either tuning. Use as ``EKFUI(**EKFUI_CLOSED_LOOP)`` or
 # ``gym.make("sma_gym:SMAArmEstimated-v0", **EKFUI_CLOSED_LOOP)``.
 EKFUI_CLOSED_LOOP: Mapping[str, Any] = MappingProxyType(
     {"rho": 1.5, "epsilon": 0.08, "Q": (1e-10, 1e-3, 1e-10, 3e11)}
@@ -333,6 +434,6 @@ def make_estimator(
     name: str, params: SMAArmParams | Mapping[str, Any] | None = None, dt: float = 0.01, **tuning: Any
 ) -> Estimator:
     """Build an estimator by name (``"ekf_ui"``, ``"ekf"``, ``"aekf"``)."""
-    if name not in ESTIMATORS:
+    if not isinstance(name, str) or name not in ESTIMATORS:
         raise ValueError(f"unknown observer {name!r}; expected one of {sorted(ESTIMATORS)}")
     return ESTIMATORS[name](params=params, dt=dt, **tuning)

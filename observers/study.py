@@ -2,7 +2,8 @@
 
 Open-loop voltage: 0 V for 2 s, 5 V for 1 s, then 1.0 + 0.15 sin(2πt/15) V until 50 s, then 0 V
 until 80 s, on `SMAArm-v0` (RK4 truth, measurement noise 1e-3 rad, dt = 0.01 s). The observers
-start off the truth: θ +0.02 rad, T +3 °C, σ +5 MPa. Errors are RMSE over t > 5 s.
+start off the truth: θ +0.02 rad, T +3 °C, σ +5 MPa, with the study's own initial covariance
+``STUDY_P0`` (T variance 1 °C², not the package default). Errors are RMSE over t > 5 s.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ __all__ = [
     "INITIAL_OFFSET",
     "MISMATCH_FIELDS",
     "PROFILES",
+    "STUDY_P0",
     "STUDY_ROWS",
     "TRANSFORMATION",
     "StudyConfig",
@@ -37,6 +39,13 @@ __all__ = [
 
 INITIAL_OFFSET = np.array([0.02, 0.0, 3.0, 5e6])  # observer start minus truth: rad, rad/s, °C, Pa
 MISMATCH_FIELDS = ("h0", "k_s", "m_load")
+# the study's initial covariance per estimator (SI, as KalmanTuning.P0): its T̂ starts 3 °C off the
+# truth, so P0_T = 1 °C² (the package default, 1e-4 °C², is for a start at the known cold equilibrium)
+STUDY_P0 = {
+    "ekf_ui": (1e-4, 1e-4, 1.0, 1e14),
+    "ekf": (1e-4, 1e-4, 1.0, 1e14),
+    "aekf": (1e-4, 1e-4, 1.0, 1e14, 1e-2),
+}
 
 
 def study_voltage(t: np.ndarray) -> np.ndarray:
@@ -80,7 +89,7 @@ class StudyConfig:
 
 
 # the sustained-transformation run: truth and observer both start at the cold equilibrium, as in
-# the estimated env
+# the estimated env, but with the study's P0 (what the fixed-gain d̂ leaves to a free T̂)
 TRANSFORMATION = StudyConfig(profile="transformation", seconds=20.0, skip=0.0, offset=(0.0, 0.0, 0.0, 0.0))
 
 
@@ -136,11 +145,13 @@ def run_estimator(
     **tuning: Any,
 ) -> dict[str, np.ndarray]:
     """Run an estimator (an instance, or a name of ``ESTIMATORS`` built with ``observer_params``,
-    default the trajectory's params) over ``trajectory``, started at the cold equilibrium of the
-    truth plus ``offset``. Returns :meth:`Estimator.run`'s arrays."""
+    default the trajectory's params, and ``tuning``, whose ``P0`` defaults to ``STUDY_P0``) over
+    ``trajectory``, started at the cold equilibrium of the truth plus ``offset``. Returns
+    :meth:`Estimator.run`'s arrays."""
     if isinstance(estimator, str):
         params = trajectory.params if observer_params is None else as_params(observer_params)
         dt = float(trajectory.t[0])
+        tuning = {"P0": STUDY_P0[estimator], **tuning} if estimator in STUDY_P0 else tuning
         estimator = make_estimator(estimator, params, dt, **tuning)
     estimator.reset(x0=trajectory.params.cold_state()[:4] + offset)
     return estimator.run(trajectory.voltage, trajectory.measured)

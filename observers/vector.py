@@ -34,7 +34,7 @@ from observers.wrapper import (
     EstimatedStateWrapper,
 )
 from sma_gym import physics
-from sma_gym.env import SMAArmEnv
+from sma_gym.env import SMAArmEnv, real_array
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
 __all__ = [
@@ -181,28 +181,34 @@ class BatchedObserver:
     ) -> np.ndarray:
         """One control interval of every filter of ``active`` (default all): ``voltages`` (N,) V
         applied over it, ``measurements`` (N,) rad at its end, ``references`` (N,) rad for the
-        observations (default 0). Returns the event codes (N,)."""
+        observations (default 0). Returns the event codes (N,). Voltages are clipped to [0, V_max]
+        as in :meth:`Estimator.step`; a non-finite voltage or measurement of an active filter
+        raises ``ValueError`` before any filter moves, an input that is not numbers ``TypeError``."""
         n = self.num_filters
-        V = np.ascontiguousarray(voltages, dtype=np.float64)
-        y = np.ascontiguousarray(measurements, dtype=np.float64)
-        ref = np.zeros(n) if references is None else np.ascontiguousarray(references, dtype=np.float64)
+        V = np.ascontiguousarray(real_array(voltages, "voltages", f"({n},) volts"))
+        y = np.ascontiguousarray(real_array(measurements, "measurements", f"({n},) angles (rad)"))
+        ref = np.zeros(n) if references is None else real_array(references, "references", f"({n},) rad")
+        ref = np.ascontiguousarray(ref)
         if V.shape != (n,) or y.shape != (n,) or ref.shape != (n,):
             raise ValueError(
                 f"voltages, measurements and references must have shape ({n},), got {V.shape}, {y.shape}, "
                 f"{ref.shape}"
             )
-        active = np.ones(n, dtype=np.bool_) if active is None else active
-        self._kernel(
-            self._x, self._P, self._mem, y, V, ref, active, self._cfg, self._p, _LOW, _HIGH,
-            self._obs, self._est, self._std, self.events,
-        )  # fmt: skip
-        bad = np.flatnonzero(active & (self.events == core.EVENT_BAD_INPUT))
+        if active is None:
+            active = np.ones(n, dtype=np.bool_)
+        elif not (isinstance(active, np.ndarray) and active.dtype == np.bool_ and active.shape == (n,)):
+            raise ValueError(f"active must be a bool numpy array of shape ({n},), got {active!r}")
+        bad = np.flatnonzero(active & ~(np.isfinite(V) & np.isfinite(y)))
         if bad.size:
             i = int(bad[0])
             raise ValueError(
                 f"measured_angle and voltage of filter {i} must be finite, got measured_angle={y[i]!r}, "
                 f"voltage={V[i]!r}"
             )
+        self._kernel(
+            self._x, self._P, self._mem, y, V, ref, active, self._cfg, self._p, _LOW, _HIGH,
+            self._obs, self._est, self._std, self.events,
+        )  # fmt: skip
         return self.events
 
     @property

@@ -25,7 +25,8 @@ from gymnasium import spaces
 
 from observers import core
 from observers.estimators import ESTIMATORS, make_estimator
-from sma_gym.params import SMAArmParams, as_params
+from sma_gym.env import SMAArmEnv
+from sma_gym.params import SMAArmParams
 
 __all__ = ["OBSERVER_KEYWORDS", "OBS_HIGH", "OBS_LOW", "EstimatedStateWrapper", "make_estimated_env"]
 
@@ -68,14 +69,18 @@ class EstimatedStateWrapper(gym.Wrapper):
         nominal = getattr(base, "params", None)
         if not isinstance(nominal, SMAArmParams):
             raise TypeError(f"EstimatedStateWrapper needs an SMAArmEnv inside, got {base!r}")
-        if observer not in ESTIMATORS:
+        if not isinstance(observer, str) or observer not in ESTIMATORS:
             raise ValueError(f"unknown observer {observer!r}; expected one of {sorted(ESTIMATORS)}")
         if observer_params is None:
             params = nominal
         elif isinstance(observer_params, Mapping):
             params = nominal.replace(**dict(observer_params)) if observer_params else nominal
+        elif isinstance(observer_params, SMAArmParams):
+            params = observer_params
         else:
-            params = as_params(observer_params)
+            raise TypeError(
+                f"observer_params must be an SMAArmParams, a dict of overrides or None: {observer_params!r}"
+            )
         self.observer_name = observer
         self.observer = make_estimator(observer, params, base.dt, **tuning)
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
@@ -115,7 +120,10 @@ class EstimatedStateWrapper(gym.Wrapper):
 def make_estimated_env(**kwargs: Any) -> EstimatedStateWrapper:
     """Entry point of ``SMAArmEstimated-v0``: ``SMAArmEnv(**env_kwargs)`` wrapped in
     :class:`EstimatedStateWrapper` with the observer keywords (``OBSERVER_KEYWORDS``)."""
-    from sma_gym.env import SMAArmEnv
-
     obs_kw = {k: kwargs.pop(k) for k in OBSERVER_KEYWORDS if k in kwargs}
     return EstimatedStateWrapper(SMAArmEnv(**kwargs), **obs_kw)
+
+
+# gym.make reads the entry point's render modes to add HumanRendering ("human") or
+# RenderCollection ("rgb_array_list") around the env: those of SMAArm-v0.
+make_estimated_env.metadata = dict(SMAArmEnv.metadata)

@@ -1,4 +1,4 @@
-"""Draw the plant's quasi-static hysteresis loop and a minor loop (MODEL.md §5).
+"""Draw the plant's quasi-static hysteresis loop and a minor loop (docs/model.md §5).
 
 Usage: ``python scripts/plot_hysteresis.py [--out docs/img/hysteresis.png]``. Prints the
 10/50/90 % crossing temperatures of both branches.
@@ -20,7 +20,7 @@ from sma_gym.plotting import save_figure
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, allow_abbrev=False)
     parser.add_argument("--out", type=Path, default=Path("docs/img/hysteresis.png"))
     args = parser.parse_args(argv)
     major = quasi_static_loop()

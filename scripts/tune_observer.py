@@ -3,10 +3,12 @@
 Usage: ``PYTHONPATH=. python scripts/tune_observer.py [--observer ekf_ui|ekf|aekf] [--top N]
 [--seeds 0 1 2]``. Every combination of the grid below runs on the nominal plant (noise 1e-3 rad,
 one trajectory per seed) and on the ±20 % h0/k_s/m_load plants; it prints the best ``--top``
-combinations by their margins to the issue's limits (θ 0.05°, T 1 °C, σ 2 MPa, d̂–ξ̇
-correlation 0.8; see :func:`score`). The shipped defaults in ``observers/estimators.py`` are
+combinations by their margins to the accuracy targets (θ 0.05°, T 1 °C, σ 2 MPa, d̂–ξ̇
+correlation 0.8; see :func:`score`). The shipped Q, ρ and ε in ``observers/estimators.py`` are
 the winners of this script; ``observers.EKFUI_CLOSED_LOOP`` is the winner with ``--transformation``
-(see ``docs/observers.md``).
+(see ``docs/observers.md``). P0 is not searched: every run starts with the study's own
+``observers.study.STUDY_P0`` (P0_T = 1 °C², as the study starts T̂ 3 °C off), not the package
+default (P0_T = 1e-4 °C², for a start at the known cold equilibrium).
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ def tuning_of(observer: str, combo: dict[str, float]) -> dict[str, object]:
 
 
 def score(nominal: list[dict], mismatch: list[dict], observer: str, transformation: dict | None) -> float:
-    """Margins to the issue's limits on the nominal runs (mean over seeds): the ratios θ/0.05°,
+    """Margins to the accuracy targets on the nominal runs (mean over seeds): the ratios θ/0.05°,
     T/1 °C, σ/2 MPa and, with an unknown-input estimate, (1 − corr)/(1 − 0.8); the score is their
     largest plus their mean (the worst margin, and all of them), plus 0.1 × the mismatch runs'
     worst θ/0.05° (their T and σ errors are model bias that tuning cannot remove), plus 100 for
@@ -75,7 +77,7 @@ def score(nominal: list[dict], mismatch: list[dict], observer: str, transformati
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
     )
     parser.add_argument("--observer", choices=sorted(GRIDS), default="ekf_ui")
     parser.add_argument("--top", type=int, default=8)

@@ -9,18 +9,22 @@ from gymnasium.envs.registration import register, registry
 
 from sma_gym.params import SMAArmParams
 from sma_gym.rewards import RewardWeights
-from sma_gym.tasks import TASKS, Reference
+from sma_gym.tasks import DEFAULT_EPISODE_STEPS, TASKS, Reference
 
 __all__ = ["TASKS", "Reference", "RewardWeights", "SMAArmEnv", "SMAArmParams", "plot_episode"]
 __version__ = "0.1.0"
 
 ENV_IDS = ("SMAArm-v0", "SMAArmEstimated-v0")
 
+# The spec carries the episode length (gym.make's TimeLimit, make_vec's max_episode_steps): one
+# default for every task, DEFAULT_EPISODE_STEPS = 5000 steps (50 s at dt = 0.01 s).
+
 if "SMAArm-v0" not in registry:
     register(
         id="SMAArm-v0",
         entry_point="sma_gym.env:SMAArmEnv",
         vector_entry_point="sma_gym.vector_env:SMAArmVectorEnv",
+        max_episode_steps=DEFAULT_EPISODE_STEPS,
     )
 
 if "SMAArmEstimated-v0" not in registry:
@@ -28,6 +32,7 @@ if "SMAArmEstimated-v0" not in registry:
         id="SMAArmEstimated-v0",
         entry_point="observers.wrapper:make_estimated_env",
         vector_entry_point="observers.vector:SMAArmEstimatedVectorEnv",
+        max_episode_steps=DEFAULT_EPISODE_STEPS,
     )
 
 # The env pulls in numba and scipy (≈ 0.4 s): load it on first use, not on import.

@@ -7,7 +7,20 @@ import math
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+import numpy as np
+
 T = TypeVar("T")
+REAL_TYPES = (int, float, np.integer, np.floating)  # bools are refused separately
+
+
+class FieldError(ValueError):
+    """A ValueError about named fields: ``fields`` (names) and ``rule`` (a short label of the
+    violated condition, the same for every value that breaks it)."""
+
+    def __init__(self, message: str, fields: tuple[str, ...], rule: str) -> None:
+        super().__init__(message)
+        self.fields = tuple(fields)
+        self.rule = rule
 
 
 def coerce_dataclass(cls: type[T], value: Any, label: str) -> T:
@@ -32,7 +45,7 @@ def check_fields(
     the ``positive`` ones > 0 and the ``nonnegative`` ones >= 0."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, REAL_TYPES):
             raise TypeError(f"{label}.{f.name} must be a real number, got {value!r}")
         if not math.isfinite(value):
             raise ValueError(f"{label}.{f.name} must be finite, got {value!r}")
@@ -40,4 +53,5 @@ def check_fields(
     for names, bound, op in ((positive, "> 0", float.__gt__), (nonnegative, ">= 0", float.__ge__)):
         for name in names:
             if not op(getattr(obj, name), 0.0):
-                raise ValueError(f"{label}.{name} must be {bound}, got {getattr(obj, name)!r}")
+                message = f"{label}.{name} must be {bound}, got {getattr(obj, name)!r}"
+                raise FieldError(message, fields=(name,), rule=f"{name} {bound}")

@@ -14,51 +14,79 @@ from gymnasium import spaces
 
 from sma_gym import physics
 from sma_gym.params import SMAArmParams, as_params
+from sma_gym.randomization import check_randomize, draw_params, episode_plant
 from sma_gym.rewards import RewardWeights, as_reward_weights, step_reward
-from sma_gym.statics import reachable_range
-from sma_gym.tasks import TASK_SECONDS, TASKS, Reference, make_reference
+from sma_gym.statics import check_state, reachable_range
+from sma_gym.tasks import DEFAULT_EPISODE_STEPS, TASKS, Reference, make_reference
 
 __all__ = ["EnvSettings", "Episode", "SMAArmEnv", "new_episode"]
 
 NOISE_CHUNK = 256  # measurement noise is drawn in blocks of this many steps
 REFERENCE_MARGIN_RAD = 0.05
+MAX_SUBSTEPS = 1_000_000  # RK4 steps per control step (≈ 0.1 s of compute)
+MAX_EPISODE_STEPS = 10_000_000  # an episode's reference table is 8 bytes a step (80 MB here)
 RENDER_MODES = ("rgb_array",)
 
 
+def _is_real(value: Any) -> bool:
+    """A real number (Python or numpy scalar), not a bool."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
 def _check_period(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+    if not _is_real(value) or not 0 < value < math.inf:
         raise ValueError(f"{name} must be a finite number of seconds > 0, got {value!r}")
     return float(value)
 
 
-def check_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
-    """Validate ``{field: (low, high)}`` uniform ranges of `SMAArmParams` fields."""
-    if randomize is None:
-        return {}
-    if not isinstance(randomize, Mapping):
-        raise TypeError(f"randomize must be a dict of field -> (low, high), got {randomize!r}")
-    names = {f.name for f in dataclasses.fields(SMAArmParams)}
-    ranges = {}
-    for name in sorted(randomize):
-        if name not in names:
-            raise ValueError(f"randomize names unknown SMAArmParams field {name!r}")
-        try:
-            low, high = (float(v) for v in randomize[name])
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"randomize[{name!r}] must be a (low, high) pair, got {randomize[name]!r}"
-            ) from None
-        if not (math.isfinite(low) and math.isfinite(high) and low <= high):
-            raise ValueError(f"randomize[{name!r}] must be finite with low <= high, got {(low, high)}")
-        ranges[name] = (low, high)
-    return ranges
+def check_steps(name: str, value: Any) -> int:
+    """``value`` as an int, or ValueError naming ``name`` unless it is an integer >= 1."""
+    integer = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    if not integer or not 1 <= value <= MAX_EPISODE_STEPS:
+        raise ValueError(f"{name} must be a whole number of steps in [1, {MAX_EPISODE_STEPS}], got {value!r}")
+    return int(value)
+
+
+def _episode_length(episode_seconds: Any, max_episode_steps: Any, dt: float) -> tuple[float, int]:
+    """(seconds, steps): the episode length, given in seconds or in steps of ``dt`` (default
+    DEFAULT_EPISODE_STEPS); ValueError when both are given and disagree."""
+    steps = None if max_episode_steps is None else check_steps("max_episode_steps", max_episode_steps)
+    if episode_seconds is None:
+        steps = DEFAULT_EPISODE_STEPS if steps is None else steps
+        return steps * dt, steps
+    seconds = _check_period("episode_seconds", episode_seconds)
+    from_seconds = max(1, round(seconds / dt)) if seconds / dt <= MAX_EPISODE_STEPS else None
+    if from_seconds is None:
+        raise ValueError(
+            f"episode_seconds={seconds} is more than {MAX_EPISODE_STEPS} control steps of dt={dt} s"
+        )
+    if steps is not None and steps != from_seconds:
+        raise ValueError(
+            f"episode_seconds={seconds} ({from_seconds} steps of dt={dt} s) and max_episode_steps={steps} "
+            "are the same episode length and disagree: give one of them"
+        )
+    return seconds, from_seconds
+
+
+def real_array(value: Any, label: str, expected: str) -> np.ndarray:
+    """``value`` as a float64 array; TypeError naming ``label`` and what was ``expected`` unless
+    it holds real numbers (not strings, bools, None, dicts or other objects)."""
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):  # a ragged sequence
+        array = np.empty(0, dtype=object)
+    if array.dtype.kind not in "iuf":
+        raise TypeError(f"{label} must be {expected}, got {value!r} (dtype {array.dtype})")
+    return array.astype(np.float64, copy=False)
 
 
 @dataclasses.dataclass(frozen=True)
 class EnvSettings:
     """The validated constructor arguments of `SMAArm-v0` (shared by the scalar and vector envs).
 
-    ``sim_dt`` (s) is ``dt / n_substeps`` exactly; ``max_steps`` = round(episode_seconds / dt).
+    ``sim_dt`` (s) is ``dt / n_substeps`` exactly; the episode length is ``max_steps`` =
+    round(episode_seconds / dt) steps; ``explicit_length``: a length keyword set it (else it is
+    the default, DEFAULT_EPISODE_STEPS).
     """
 
     params: SMAArmParams
@@ -68,6 +96,7 @@ class EnvSettings:
     task: str
     episode_seconds: float
     max_steps: int
+    explicit_length: bool
     measurement_noise_std: float
     randomize: dict[str, tuple[float, float]]
     reward_weights: RewardWeights
@@ -85,30 +114,33 @@ class EnvSettings:
     @classmethod
     def _validate(
         cls, params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
-        terminate_on_over_temperature, render_mode,
+        terminate_on_over_temperature, render_mode, max_episode_steps=None,
     ) -> EnvSettings:  # fmt: skip
         params = as_params(params)
         dt = _check_period("dt", dt)
         sim_dt = _check_period("sim_dt", sim_dt)
+        if not dt / sim_dt <= MAX_SUBSTEPS:  # also an infinite ratio (sim_dt below 1e-308)
+            raise ValueError(f"dt={dt} may be at most {MAX_SUBSTEPS} steps of sim_dt={sim_dt}")
         n_sub = round(dt / sim_dt)
         if n_sub < 1 or abs(n_sub * sim_dt - dt) > 1e-9 * dt:
             raise ValueError(f"dt={dt} must be a whole multiple of sim_dt={sim_dt}")
         if sim_dt > 1e-3 + 1e-12:
-            raise ValueError(f"sim_dt must be at most 1e-3 s (MODEL.md §2), got {sim_dt}")
-        if task not in TASKS:
+            raise ValueError(f"sim_dt must be at most 1e-3 s (docs/model.md §2), got {sim_dt}")
+        episode_plant(params, dt / n_sub, REFERENCE_MARGIN_RAD)  # RK4-stable, with a stroke: else ValueError
+        if not isinstance(task, str) or task not in TASKS:
             raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
-        seconds = (
-            TASK_SECONDS[task]
-            if episode_seconds is None
-            else _check_period("episode_seconds", episode_seconds)
-        )
+        seconds, steps = _episode_length(episode_seconds, max_episode_steps, dt)
         noise = measurement_noise_std
-        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < math.inf:
+        if not _is_real(noise) or not 0 <= noise < math.inf:
             raise ValueError(f"measurement_noise_std must be a finite number >= 0 (rad), got {noise!r}")
-        randomize = check_randomize(randomize)
+        randomize = check_randomize(randomize, params, dt / n_sub, REFERENCE_MARGIN_RAD)
         weights = as_reward_weights(reward)
-        if render_mode is not None and render_mode not in RENDER_MODES:
+        if render_mode is not None and not (isinstance(render_mode, str) and render_mode in RENDER_MODES):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not isinstance(terminate_on_over_temperature, (bool, np.bool_)):
+            raise TypeError(
+                f"terminate_on_over_temperature must be True or False, got {terminate_on_over_temperature!r}"
+            )
         return cls(
             params=params,
             dt=dt,
@@ -116,7 +148,8 @@ class EnvSettings:
             n_substeps=n_sub,
             task=task,
             episode_seconds=seconds,
-            max_steps=max(1, round(seconds / dt)),
+            max_steps=steps,
+            explicit_length=episode_seconds is not None or max_episode_steps is not None,
             measurement_noise_std=float(noise),
             randomize=randomize,
             reward_weights=weights,
@@ -124,13 +157,25 @@ class EnvSettings:
             render_mode=render_mode,
         )
 
+    def with_time_limit(self, max_episode_steps: int | None) -> EnvSettings:
+        """These settings with episodes also ended after ``max_episode_steps`` (None: unchanged),
+        as gymnasium's TimeLimit ends them: the shorter of it and an explicit length, else it."""
+        if max_episode_steps is None:
+            return self
+        limit = check_steps("max_episode_steps", max_episode_steps)
+        if self.explicit_length and self.max_steps <= limit:
+            return self
+        seconds = limit * self.dt
+        return dataclasses.replace(self, episode_seconds=seconds, max_steps=limit, explicit_length=True)
+
 
 @dataclasses.dataclass(frozen=True)
 class Episode:
     """What a reset draws: the episode's parameters, start state and reference, and noise stream.
 
     ``state`` [θ, ω, T, σ, ξ] and ``memories`` [ξ_M, ξ_A] are fresh arrays owned by the caller;
-    ``ref_values[k]`` is θ_ref (rad) at step k = 0 … max_steps.
+    ``ref_values[k]`` is θ_ref (rad) at step k = 0 … max_steps; ``task_seed`` drew the task's
+    reference (None for a reference from the reset options).
     """
 
     params: SMAArmParams
@@ -141,11 +186,14 @@ class Episode:
     reference: Reference
     ref_values: np.ndarray
     noise_rng: np.random.Generator
+    task_seed: int | None = None
 
 
 def check_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
-    """``options`` (or {}) after checking that it names only 'state' and 'reference'."""
+    """``options`` (or {}) after checking that it is a dict naming only 'state' and 'reference'."""
     options = {} if options is None else options
+    if not isinstance(options, Mapping):
+        raise TypeError(f"reset options must be a dict (or None), got {options!r}")
     unknown = sorted(set(options) - {"state", "reference"})
     if unknown:
         raise ValueError(f"unknown reset option(s) {unknown}; expected 'state' and/or 'reference'")
@@ -168,20 +216,11 @@ def new_episode(
     p, core, reachable = settings.params, base_core, base_reachable
     if settings.randomize:
         rng = np.random.default_rng(param_seed)
-        draws = {name: rng.uniform(lo, hi) for name, (lo, hi) in settings.randomize.items()}
-        p = settings.params.replace(**draws)
+        box, margin = settings.randomize, REFERENCE_MARGIN_RAD
+        p, reachable = draw_params(settings.params, box, settings.sim_dt, margin, rng)
         core = p.core_vector()
-        reachable = reachable_range(p, REFERENCE_MARGIN_RAD)
 
-    if "state" in options:
-        x = np.array(options["state"], dtype=np.float64)
-        if x.shape != (5,) or not np.isfinite(x).all() or not 0.0 <= x[4] <= 1.0:
-            raise ValueError(
-                f"options['state'] must be 5 finite numbers [θ, ω, T, σ, ξ] with ξ in [0, 1], "
-                f"got {options['state']!r}"
-            )
-    else:
-        x = p.cold_state()
+    x = check_state(options["state"], p, settings.sim_dt) if "state" in options else p.cold_state()
     mem = physics.initial_memories(x, core)
 
     if "reference" in options and isinstance(options["reference"], Reference):
@@ -195,7 +234,9 @@ def new_episode(
         rng = np.random.default_rng(task_seed)
         reference = make_reference(settings.task, rng, reachable, p.theta_cold, settings.episode_seconds)
     ref_values = reference(np.arange(settings.max_steps + 1) * settings.dt)
-    return Episode(p, core, reachable, x, mem, reference, ref_values, np.random.default_rng(noise_seed))
+    drawn = None if "reference" in options else int(task_seed)
+    noise_rng = np.random.default_rng(noise_seed)
+    return Episode(p, core, reachable, x, mem, reference, ref_values, noise_rng, drawn)
 
 
 class SMAArmEnv(gym.Env):
@@ -209,12 +250,13 @@ class SMAArmEnv(gym.Env):
     convection, which is slow (≈ 20 s from the top to mid-stroke) and cannot be forced. The
     transformation is hysteretic (≈ 26 °C wide) with minor loops. Only the angle is measured;
     wire temperature T, stress σ and martensite fraction ξ are hidden. The plant follows
-    `MODEL.md` §2 (Liang–Rogers kinetics, RK4 at `sim_dt`).
+    `docs/model.md` §2 (Liang–Rogers kinetics, RK4 at `sim_dt`).
 
     ## Action Space
 
     `Box(0, V_max, (1,), float32)`: the wire voltage (V). Values outside are clipped (see
-    `info["voltage"]`); NaN/inf or a shape other than (1,) raise `ValueError`.
+    `info["voltage"]`); NaN/inf or a shape other than (1,) raise `ValueError`, an action that
+    is not numbers (strings, bools, None, a dict) `TypeError`.
 
     | Num | Action  | Min | Max         |
     |-----|---------|-----|-------------|
@@ -231,7 +273,8 @@ class SMAArmEnv(gym.Env):
 
     `info` holds the true state `"state"` = [θ (rad), ω (rad/s), T (°C), σ (Pa), ξ],
     `"martensite_rate"` (mean ξ̇ over the step, 1/s), `"reference"`, `"voltage"` (applied),
-    `"time"` (s) and `"over_temperature"` (T > T_max).
+    `"time"` (s), `"over_temperature"` (T > T_max) and `"over_stress"` (σ > sigma_max, the
+    episode's recommended maximum wire stress).
 
     ## Rewards
 
@@ -243,21 +286,40 @@ class SMAArmEnv(gym.Env):
     ## Starting State
 
     The cold equilibrium: θ = −0.35 rad, ω = 0, T = T_amb, σ ≈ 99.9 MPa, ξ = 1; or
-    `options["state"]`. With `randomize`, the parameters are drawn first.
+    `options["state"]`: θ in [−π, π], T above −273.15 °C, ξ in [0, 1] and σ on the integrated
+    constitutive law σ_c − E (r/l0)(θ − θ_c) + Ω (ξ − 1) + Θ (T − T_amb) of the episode's
+    parameters (`sma_gym.statics.constitutive_stress`) within 1 kPa, else `ValueError`.
+
+    With `randomize`, the parameters are drawn first, by bounded rejection sampling: every field
+    of the box uniformly (sorted field order, one draw each, from the parameter seed), redrawn
+    until the set is a valid plant (`SMAArmParams` accepts it, RK4 at `sim_dt` is stable on it,
+    its stroke is non-empty), at most 2000 times. The episode parameters are thus uniform over the
+    valid part of the box and the same for the same seed. The constructor refuses a box of which
+    fewer than 5 % of 200 fixed-seed draws are valid, naming the failing conditions and fields.
 
     ## Episode End
 
-    Terminated when T > T_max (120 °C) if `terminate_on_over_temperature`; truncated after
-    `episode_seconds`.
+    Terminated when T > T_max (120 °C) if `terminate_on_over_temperature`. Truncated at the
+    episode length, one for every task: 5000 steps (50 s at dt = 0.01 s) by default, which the
+    registered spec carries (`env.spec.max_episode_steps`). Through `gym.make`, give another
+    length as `gym.make(id, max_episode_steps=N)`: gym.make's TimeLimit then ends the episode, and
+    the env, given no length keyword, does not truncate by itself (its reference is drawn as far
+    as the episode runs; `max_episode_steps=-1` gives endless episodes). A length keyword passed
+    through `gym.make` also truncates the env there; a TimeLimit shorter than it ends the episode
+    first (a warning says so on the first reset if it exceeds the registered length).
 
     ## Arguments
 
     `params` (SMAArmParams or dict of overrides), `dt` (control period, 0.01 s), `sim_dt`
-    (RK4 step, 0.001 s; dt must be a whole multiple), `task` ("steps", "setpoint", "sine",
-    "hold"), `episode_seconds` (None: the task's default, steps 50 s, sine 60 s, setpoint and
-    hold 20 s), `measurement_noise_std` (1e-3 rad), `randomize` ({field: (low, high)} drawn
-    uniformly at each reset), `reward` (RewardWeights or dict), `terminate_on_over_temperature`
-    (True), `render_mode` ("rgb_array"). Reset options: `{"state": [θ, ω, T, σ, ξ]}`,
+    (RK4 step, 0.001 s; dt must be a whole multiple; every plant mode must satisfy
+    |λ| ≤ 2.785/(2 sim_dt), see `sma_gym.statics.check_integrable`), `task` ("steps",
+    "setpoint", "sine", "hold"), `max_episode_steps` and `episode_seconds` (the episode length
+    in steps of dt or in s: one length, give one or two that agree, else ValueError; default
+    5000 steps, see Episode End), `measurement_noise_std` (1e-3 rad), `randomize` ({field:
+    (low, high)} pairs of real numbers, low ≤ high, drawn at each reset as in Starting State),
+    `reward` (RewardWeights or dict), `terminate_on_over_temperature` (True), `render_mode`
+    ("rgb_array", 400×400 px frames at `metadata["render_fps"]` = 1/dt, so videos play in real
+    time; `gym.make` adds "human" and "rgb_array_list"). Reset options: `{"state": [θ, ω, T, σ, ξ]}`,
     `{"reference": θ_ref}` (a constant reference for the episode, or a `sma_gym.Reference` profile).
 
     Random streams: each reset draws three child seeds from `self.np_random`, one for the
@@ -265,10 +327,13 @@ class SMAArmEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Its default episode became one length for every task, 5000 steps
+      carried by the spec, with the `max_episode_steps` keyword (it had been per task, steps
+      50 s, sine 60 s, setpoint and hold 20 s, and the spec had none).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+    # render_fps: one frame per control period (1/dt; the instance's copy has its own dt)
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 100.0}
 
     def __init__(
         self,
@@ -282,12 +347,14 @@ class SMAArmEnv(gym.Env):
         reward: RewardWeights | Mapping[str, Any] | None = None,
         terminate_on_over_temperature: bool = True,
         render_mode: str | None = None,
+        max_episode_steps: int | None = None,
     ) -> None:
         s = EnvSettings._validate(
             params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
-            terminate_on_over_temperature, render_mode,
+            terminate_on_over_temperature, render_mode, max_episode_steps=max_episode_steps,
         )  # fmt: skip
         self.settings = s
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / s.dt}
         self.params, self.dt, self.sim_dt, self.n_substeps = s.params, s.dt, s.sim_dt, s.n_substeps
         self.task, self.episode_seconds, self.max_steps = s.task, s.episode_seconds, s.max_steps
         self.measurement_noise_std, self.randomize = s.measurement_noise_std, s.randomize
@@ -309,6 +376,8 @@ class SMAArmEnv(gym.Env):
         self._k = 0
         self._reference = Reference.constant(self.params.theta_cold)
         self._ref_values = np.zeros(1)
+        self._task_seed: int | None = None
+        self._limit: int | None = s.max_steps  # the step this env truncates at (None: TimeLimit's)
         self._voltage = 0.0
         self._xi_rate = 0.0
 
@@ -330,11 +399,12 @@ class SMAArmEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        self._limit = self._own_limit(first_reset=self._noise_rng is None)
         episode = new_episode(self.settings, self.np_random, self._base_core, self._base_reachable, options)
         self.episode_params, self._core, self._reachable = episode.params, episode.core, episode.reachable
         self._x, self._mem = episode.state, episode.memories
         self._reference, self._ref_values = episode.reference, episode.ref_values
-        self._noise_rng = episode.noise_rng
+        self._noise_rng, self._task_seed = episode.noise_rng, episode.task_seed
         self._k = 0
         self._voltage = 0.0
         self._xi_rate = 0.0
@@ -354,7 +424,7 @@ class SMAArmEnv(gym.Env):
         p = self.episode_params
         over = x[2] > p.T_max
         terminated = bool(over and self.terminate_on_over_temperature)
-        truncated = self._k >= self.max_steps
+        truncated = self._limit is not None and self._k >= self._limit
         ref = self._reference_now()
         error = x[0] - ref
         reward = step_reward(error, voltage, x[2], terminated, self.reward_weights, p.V_max, p.T_max)
@@ -365,11 +435,10 @@ class SMAArmEnv(gym.Env):
         if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
             v = float(action[0])  # the common case, without the float64 copy (same value)
         else:
-            a = np.asarray(action, dtype=np.float64)
+            expected = f"a numeric array of shape (1,): the voltage in V, in [0, {self.episode_params.V_max}]"
+            a = real_array(action, "action", expected)
             if a.shape != (1,):
-                raise ValueError(
-                    f"action must have shape (1,) (voltage in V), got shape {a.shape}: {action!r}"
-                )
+                raise ValueError(f"action must be {expected}; got shape {a.shape}: {action!r}")
             v = float(a[0])
         if not math.isfinite(v):
             raise ValueError(
@@ -383,9 +452,48 @@ class SMAArmEnv(gym.Env):
             self._noise = self._noise_rng.standard_normal(NOISE_CHUNK)
         return self.measurement_noise_std * self._noise[i]
 
+    def _own_limit(self, first_reset: bool) -> int | None:
+        """The step this env truncates at: its episode length, or None when gym.make built it
+        (``spec`` set) without a length keyword, so that gym.make's TimeLimit alone ends episodes.
+        Warns on the first reset when its own length exceeds the registered TimeLimit."""
+        s = self.settings
+        if self.spec is None:
+            return s.max_steps
+        if not s.explicit_length:
+            return None
+        registered = gym.envs.registration.registry.get(self.spec.id)
+        limit = None if registered is None else registered.max_episode_steps
+        if first_reset and limit is not None and s.max_steps > limit:
+            gym.logger.warn(
+                f"{self.spec.id}: the env's episode_seconds / max_episode_steps ask for {s.max_steps} "
+                f"steps, but gym.make's TimeLimit ends episodes after {limit} unless gym.make got a longer "
+                f"max_episode_steps; give the length once, as gym.make(..., max_episode_steps={s.max_steps})"
+            )
+        return s.max_steps
+
     def _reference_now(self) -> float:
-        """θ_ref (rad) at the present step (held at the last value past truncation)."""
-        return float(self._ref_values[min(self._k, self.max_steps)])
+        """θ_ref (rad) at the present step: held at its last value past the env's own truncation,
+        drawn further when an episode that TimeLimit ends outgrows the drawn horizon."""
+        k = self._k
+        if k >= len(self._ref_values):
+            if self._limit is None:
+                self._extend_reference(k)
+            else:
+                k = len(self._ref_values) - 1
+        return float(self._ref_values[k])
+
+    def _extend_reference(self, k: int) -> None:
+        """Redraw the task's reference from its seed for a horizon doubled until it covers step
+        ``k``; it extends the shorter draw (sma_gym.tasks). A reset-option reference is a
+        function of t already."""
+        steps = len(self._ref_values) - 1
+        while steps < k:
+            steps *= 2
+        if self._task_seed is not None:
+            rng = np.random.default_rng(self._task_seed)
+            cold = self.episode_params.theta_cold
+            self._reference = make_reference(self.task, rng, self._reachable, cold, steps * self.dt)
+        self._ref_values = self._reference(np.arange(steps + 1) * self.dt)
 
     def _observation(self, ref: float) -> np.ndarray:
         theta = self._x[0] + self._measurement_noise()
@@ -401,6 +509,7 @@ class SMAArmEnv(gym.Env):
             "voltage": self._voltage,
             "time": self._k * self.dt,
             "over_temperature": bool(self._x[2] > self.episode_params.T_max),
+            "over_stress": bool(self._x[3] > self.episode_params.sigma_max),
         }
 
     def render(self):

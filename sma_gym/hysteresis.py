@@ -1,4 +1,4 @@
-"""The quasi-static hysteresis loop of the plant (MODEL.md §5), driven through the real plant.
+"""The quasi-static hysteresis loop of the plant (docs/model.md §5), driven through the real plant.
 
 The wire temperature is made to follow a slow triangular ramp by choosing the voltage from the
 heat balance (feed-forward of the ramp rate plus a stiff proportional correction), so the loop

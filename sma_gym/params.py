@@ -1,4 +1,4 @@
-"""Physical parameters of the SMA-wire arm (MODEL.md §4).
+"""Physical parameters of the SMA-wire arm (docs/model.md §4).
 
 Source tags: [D] Dynalloy Flexinol datasheet TCF1140, [L] SMA literature (Elahinia &
 Ashrafiuon 2002, Liang & Rogers 1990), [C] chosen for a 48 g arm on a 5 V supply.
@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from sma_gym._coerce import check_fields, coerce_dataclass
+from sma_gym._coerce import FieldError, check_fields, coerce_dataclass
 
-__all__ = ["SMAArmParams", "as_params"]
+__all__ = ["ABSOLUTE_ZERO", "SMAArmParams", "as_params"]
+
+ABSOLUTE_ZERO = -273.15  # °C
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,12 @@ class SMAArmParams:
     | V_max | 5.0 | V | [C] | supply voltage |
     | T_max | 120 | °C | [C] | safety limit (Flexinol loses its memory when overheated) |
     | sigma_max | 172e6 | Pa | [D] | recommended maximum stress |
+
+    The constructor refuses, with a `ValueError` (or `TypeError`) naming the fields and the
+    bound: a non-finite or non-real field, a size ≤ 0, A_f ≤ A_s0, M_s ≤ M_f, Ω ≥ 0, T_amb at or
+    below −273.15 °C or not below both M_f and A_s0 (the cold start must be fully martensitic),
+    T_max ≤ T_amb, |theta_cold| ≥ π, and sigma_cold ≤ 0 (a wire in compression at the cold
+    equilibrium). What RK4 at a given step can integrate is `sma_gym.statics.check_integrable`.
 
     Derived quantities (`resistance`, `wire_mass`, `surface_area`, `cross_section`, ...) are
     properties. `SMAArmParams().replace(h0=40.0)` gives a variant.
@@ -94,14 +102,46 @@ class SMAArmParams:
             positive=("d", "l0", "rho", "c_p", "r_e", "C_A", "C_M", "E", "r", "J", "V_max"),
             nonnegative=("h0", "h2", "b", "m_load", "r_load", "g", "k_s", "c_s"),
         )
-        if not self.h0 + self.h2 > 0:
-            raise ValueError(f"the wire needs some convection: h0 + h2 > 0, got h0={self.h0}, h2={self.h2}")
-        if not self.A_f > self.A_s0:
-            raise ValueError(f"need A_f > A_s0, got A_s0={self.A_s0}, A_f={self.A_f}")
-        if not self.M_s > self.M_f:
-            raise ValueError(f"need M_s > M_f, got M_f={self.M_f}, M_s={self.M_s}")
-        if self.Omega >= 0:
-            raise ValueError(f"SMAArmParams.Omega must be < 0 (wire contracts), got {self.Omega}")
+        for ok, fields, rule, message in self._order_rules():
+            _require(ok, fields, rule, message)
+        sizes = ("d", "r", "l0", "rho", "c_p", "r_e")
+        values = ", ".join(f"{n}={getattr(self, n)}" for n in sizes)
+        _require(
+            min(self.cross_section * self.r, self.heat_capacity, self.resistance) > 0, sizes,
+            "wire sizes representable", f"the wire's A r, m_w c_p or R underflows to 0 for {values}",
+        )  # fmt: skip
+        _require(
+            self.sigma_cold > 0, ("theta_cold", "theta_s0", "k_s", "m_load", "r_load", "g"), "sigma_cold > 0",
+            f"the wire must be in tension at the cold equilibrium: sigma_cold = (m_load g r_load cos "
+            f"theta_cold + k_s (theta_cold - theta_s0))/(A r) = {self.sigma_cold / 1e6:.4g} MPa, need > 0 "
+            f"(theta_cold={self.theta_cold}, theta_s0={self.theta_s0}, k_s={self.k_s}, m_load={self.m_load})",
+        )  # fmt: skip
+
+    def _order_rules(self) -> list[tuple[bool, tuple[str, ...], str, str]]:
+        """(holds, fields, rule, message) for the sign and ordering conditions, checked in order.
+
+        The cold equilibrium is fully martensitic at T_amb: T_amb < M_f (and < A_s0) holds it for
+        every tensile stress, since stress only raises the transformation temperatures. T_max need
+        only lie above T_amb: below A_f + σ/C_A (≈ 93 °C) it cuts the top of the stroke off.
+        """
+        p = self
+        return [
+            (p.h0 + p.h2 > 0, ("h0", "h2"), "h0 + h2 > 0",
+             f"the wire needs some convection: h0 + h2 > 0, got h0={p.h0}, h2={p.h2}"),
+            (p.A_f > p.A_s0, ("A_s0", "A_f"), "A_f > A_s0",
+             f"need A_f > A_s0, got A_s0={p.A_s0}, A_f={p.A_f}"),
+            (p.M_s > p.M_f, ("M_f", "M_s"), "M_s > M_f", f"need M_s > M_f, got M_f={p.M_f}, M_s={p.M_s}"),
+            (p.Omega < 0, ("Omega",), "Omega < 0", f"Omega must be < 0 (the wire contracts), got {p.Omega}"),
+            (p.T_amb > ABSOLUTE_ZERO, ("T_amb",), "T_amb > -273.15",
+             f"T_amb must be above absolute zero ({ABSOLUTE_ZERO} °C), got {p.T_amb}"),
+            (p.T_amb < min(p.M_f, p.A_s0), ("T_amb", "M_f", "A_s0"), "T_amb < M_f, A_s0",
+             f"T_amb must be below M_f and A_s0 (the cold start is fully martensitic), got T_amb={p.T_amb}, "
+             f"M_f={p.M_f}, A_s0={p.A_s0}"),
+            (p.T_max > p.T_amb, ("T_max", "T_amb"), "T_max > T_amb",
+             f"T_max must be above T_amb, got T_max={p.T_max}, T_amb={p.T_amb}"),
+            (-math.pi < p.theta_cold < math.pi, ("theta_cold",), "theta_cold in (-pi, pi)",
+             f"theta_cold must be in (-pi, pi) rad, got {p.theta_cold}"),
+        ]  # fmt: skip
 
     def replace(self, **changes: float) -> SMAArmParams:
         """A copy with some fields changed (validated like the constructor)."""
@@ -111,7 +151,7 @@ class SMAArmParams:
     @property
     def cross_section(self) -> float:
         """Wire cross-section π d²/4 (m²)."""
-        return math.pi * self.d**2 / 4.0
+        return math.pi * self.d * self.d / 4.0
 
     @property
     def resistance(self) -> float:
@@ -172,6 +212,11 @@ class SMAArmParams:
                 self.cross_section * self.r,
             ]
         )
+
+
+def _require(ok: bool, fields: tuple[str, ...], rule: str, message: str) -> None:
+    if not ok:
+        raise FieldError(f"SMAArmParams: {message}", fields=fields, rule=rule)
 
 
 def as_params(value: SMAArmParams | Mapping[str, Any] | None) -> SMAArmParams:

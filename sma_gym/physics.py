@@ -1,4 +1,4 @@
-"""The physics core of the SMA arm (MODEL.md §2): pure functions of plain numbers.
+"""The physics core of the SMA arm (docs/model.md §2): pure functions of plain numbers.
 
 Every function here is compiled by numba (``cache=True``) and reads the parameters from the
 float64 vector of :meth:`SMAArmParams.core_vector`, so the scalar env, the batched env and the
@@ -58,7 +58,7 @@ def phase_cooling(T, sigma, p):
 
 @_jit_inline
 def select_branch(x1, x2, x3, x4, V, p):
-    """The transformation branch at a state: HEATING, COOLING or NO_BRANCH (MODEL.md §2)."""
+    """The transformation branch at a state: HEATING, COOLING or NO_BRANCH (docs/model.md §2)."""
     T_dot = heat_rate(x2, V, p)
     sigma0_dot = -p[E_MOD] * p[R_OVER_L0] * x1 + p[THETA_TH] * T_dot
     phi_a = phase_heating(x2, x3, p)

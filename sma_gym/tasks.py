@@ -4,6 +4,10 @@ A task draws a :class:`Reference` for one episode from its own random generator.
 ask only for what the physics can deliver: levels inside the static stroke less a margin
 (:func:`sma_gym.statics.reachable_range`) and downward steps held long enough for natural
 cooling, which cannot be forced (about 20 s from the hot end back to mid-stroke at 0 V).
+
+Every task draws from its generator in time order, so a reference drawn for a longer horizon
+from the same seed extends a shorter one: both agree for every t up to the shorter horizon,
+that horizon included. An episode that outgrows its horizon redraws for a longer one.
 """
 
 from __future__ import annotations
@@ -13,11 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TASKS", "TASK_SECONDS", "Reference", "make_reference"]
+__all__ = ["DEFAULT_EPISODE_STEPS", "TASKS", "Reference", "make_reference"]
 
 HEATING_HOLD_S = 10.0  # an upward step: heating is fast (5 V heats at ≈ 50 °C/s)
 COOLING_HOLD_S = 30.0  # a downward step: cool through the ≈ 26 °C hysteresis, then move
 MIN_STEP_RAD = 0.1
+DEFAULT_EPISODE_STEPS = 5000  # every task's default episode length: 50 s at the default dt = 0.01 s
 
 
 @dataclass(frozen=True)
@@ -50,10 +55,11 @@ def _setpoint(rng: np.random.Generator, low: float, high: float, cold: float, se
 
 
 def _steps(rng: np.random.Generator, low: float, high: float, cold: float, seconds: float) -> Reference:
-    """Alternating steps, the first up from the cold start; up held 10 s, down held 30 s."""
+    """Alternating steps, the first up from the cold start; up held 10 s, down held 30 s; every
+    step that starts at or before ``seconds``."""
     times, levels = [0.0], [rng.uniform(low + MIN_STEP_RAD, high)]
     t, down = HEATING_HOLD_S, True
-    while t < seconds:
+    while t <= seconds:
         prev = levels[-1]
         if down and prev - MIN_STEP_RAD <= low:
             down = False
@@ -85,11 +91,11 @@ TASKS: dict[str, Callable[..., Reference]] = {
     "sine": _sine,
     "hold": _hold,
 }
-TASK_SECONDS = {"setpoint": 20.0, "steps": 50.0, "sine": 60.0, "hold": 20.0}
 
 
 def make_reference(
     task: str, rng: np.random.Generator, reachable: np.ndarray, cold: float, seconds: float
 ) -> Reference:
-    """Draw one episode's reference for ``task`` inside ``reachable`` = [low, high] (rad)."""
+    """Draw one episode's reference for ``task`` inside ``reachable`` = [low, high] (rad) for
+    0 ≤ t ≤ ``seconds`` (s); after it a "steps" reference holds its last level."""
     return TASKS[task](rng, float(reachable[0]), float(reachable[1]), cold, seconds)

@@ -22,7 +22,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from sma_gym import physics
-from sma_gym.env import NOISE_CHUNK, REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode
+from sma_gym.env import NOISE_CHUNK, REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode, real_array
 from sma_gym.statics import reachable_range
 
 __all__ = ["PARALLEL_MIN_ENVS", "SMAArmVectorEnv"]
@@ -32,8 +32,9 @@ __all__ = ["PARALLEL_MIN_ENVS", "SMAArmVectorEnv"]
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 PARALLEL_MIN_ENVS = 64  # below this many arms one core is faster than starting the thread pool
+MAX_REFERENCE_BYTES = 4 * 2**30  # the arms' reference tables: num_envs × (episode steps + 1) float64
 
-INFO_KEYS = ("state", "martensite_rate", "reference", "voltage", "time", "over_temperature")
+INFO_KEYS = ("state", "martensite_rate", "reference", "voltage", "time", "over_temperature", "over_stress")
 
 
 class SMAArmVectorEnv(VectorEnv):
@@ -46,6 +47,10 @@ class SMAArmVectorEnv(VectorEnv):
             reward 0), ``SAME_STEP`` (the ending step returns the new episode's first
             observation, with ``info["final_obs"]`` / ``info["final_info"]``) or ``DISABLED``
             (reset ended arms yourself with ``options={"reset_mask": mask}``).
+        max_episode_steps: what ``gym.make_vec(..., max_episode_steps=N)`` passes (the spec's
+            5000 steps when not given): episodes end after N steps, or after the length of
+            ``episode_seconds`` if that is shorter, exactly as gym.make's TimeLimit ends each
+            scalar env of a ``SyncVectorEnv``; None: the keywords' length (default 5000 steps).
         **kwargs: the keywords of `SMAArmEnv` (params, dt, sim_dt, task, episode_seconds,
             measurement_noise_std, randomize, reward, terminate_on_over_temperature,
             render_mode), the same for every arm; with ``randomize`` each arm draws its own
@@ -55,11 +60,11 @@ class SMAArmVectorEnv(VectorEnv):
     those of `SMAArmEnv.reset`, applied to every arm, plus ``"reset_mask"`` (bool (N,)).
     ``info`` holds the scalar env's keys as arrays over the arms — ``"state"`` (N, 5) float64,
     ``"martensite_rate"``, ``"reference"``, ``"voltage"``, ``"time"`` (N,) float64,
-    ``"over_temperature"`` (N,) bool — each with its ``"_key"`` mask, as ``SyncVectorEnv``
-    gives them.
+    ``"over_temperature"``, ``"over_stress"`` (N,) bool — each with its ``"_key"`` mask, as
+    ``SyncVectorEnv`` gives them.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 100.0}
 
     def __init__(
         self,
@@ -70,21 +75,23 @@ class SMAArmVectorEnv(VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if max_episode_steps is not None:
-            raise ValueError(
-                f"max_episode_steps is not supported by SMAArm-v0 (got {max_episode_steps!r}); "
-                "use episode_seconds"
-            )
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
             raise ValueError(
                 f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
             ) from None
-        self.settings = s = EnvSettings.create(**kwargs)
+        self.settings = s = EnvSettings.create(**kwargs).with_time_limit(max_episode_steps)
         self.num_envs = n = int(num_envs)
+        table_bytes = n * (s.max_steps + 1) * 8
+        if table_bytes > MAX_REFERENCE_BYTES:
+            raise ValueError(
+                f"num_envs={n} arms of {s.max_steps}-step episodes need {table_bytes / 2**30:.1f} GiB of "
+                f"reference tables, more than {MAX_REFERENCE_BYTES / 2**30:g} GiB: use fewer arms "
+                "or shorter episodes (max_episode_steps / episode_seconds)"
+            )
         self.autoreset_mode = mode
-        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode, "render_fps": 1.0 / s.dt}
         self.render_mode = s.render_mode
         self.params, self.dt, self.sim_dt, self.n_substeps = s.params, s.dt, s.sim_dt, s.n_substeps
         self.max_steps = s.max_steps
@@ -107,6 +114,7 @@ class SMAArmVectorEnv(VectorEnv):
         self._mem = np.tile(physics.initial_memories(self._x[0], self._base_core), (n, 1))
         self._core = np.tile(self._base_core, (n, 1))
         self._limits = np.tile([s.params.V_max, s.params.T_max, float(s.max_steps)], (n, 1))
+        self._sigma_max = np.full(n, s.params.sigma_max)  # Pa, of each arm's episode (info["over_stress"])
         self._ref_values = np.zeros((n, s.max_steps + 1))
         self._noise_rngs: list[np.random.Generator | None] = [None] * n
         self._noise = np.zeros((n, 2 * NOISE_CHUNK))  # two blocks: see physics.observe_env
@@ -192,6 +200,7 @@ class SMAArmVectorEnv(VectorEnv):
         self.episode_params[i] = ep.params
         self._core[i] = ep.core
         self._limits[i, :2] = ep.params.V_max, ep.params.T_max
+        self._sigma_max[i] = ep.params.sigma_max
         self._x[i], self._mem[i] = ep.state, ep.memories
         self._ref_values[i] = ep.ref_values
         self._noise_rngs[i] = ep.noise_rng
@@ -280,11 +289,13 @@ class SMAArmVectorEnv(VectorEnv):
         self._kernel(*self._plant_args(active))
 
     def _applied_voltages(self, actions) -> np.ndarray:
-        a = np.asarray(actions, dtype=np.float64)
+        expected = f"a numeric array of shape ({self.num_envs}, 1) (voltage in V per arm)"
+        if type(actions) is np.ndarray and actions.dtype.kind == "f":
+            a = actions.astype(np.float64, copy=False)  # the common case
+        else:
+            a = real_array(actions, "actions", expected)
         if a.shape != (self.num_envs, 1):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, 1) (voltage in V per arm), got shape {a.shape}"
-            )
+            raise ValueError(f"actions must be {expected}, got shape {a.shape}")
         v = a[:, 0]
         if not np.isfinite(v).all():
             i = int(np.flatnonzero(~np.isfinite(v))[0])
@@ -325,6 +336,7 @@ class SMAArmVectorEnv(VectorEnv):
             "voltage": self._voltage.copy(),
             "time": self._k * self.dt,
             "over_temperature": self._x[:, 2] > self._limits[:, 1],
+            "over_stress": self._x[:, 3] > self._sigma_max,
         }
         every = np.ones(self.num_envs, dtype=np.bool_)
         for key in INFO_KEYS:

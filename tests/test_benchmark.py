@@ -72,7 +72,7 @@ def test_cli_has_benchmark():
 
 def test_run_without_policies_prints_a_note(tmp_path, monkeypatch, capsys):
     from training import benchmark
-    from training.cli import build_parser
+    from training.cli import UsageError, build_parser
 
     monkeypatch.setattr(benchmark, "POLICY_DIR", tmp_path / "no-policies")
     argv = ["benchmark", "--scenario", "step-up", "--controller", "pid", "--scale", "0.2", "--jobs", "1"]
@@ -81,13 +81,13 @@ def test_run_without_policies_prints_a_note(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "no saved RL policies" in out and "| step-up | pid |" in out
     assert (tmp_path / "out" / "results.md").read_text().startswith("Command: `sma-gym benchmark --scenario")
-    with pytest.raises(SystemExit, match="unknown controller"):
+    with pytest.raises(UsageError, match="unknown controller 'rl-none'; expected some of lqr,"):
         benchmark.run(build_parser().parse_args([*argv[:3], "--controller", "rl-none"]))
 
 
 @pytest.mark.slow
 def test_full_suite_every_classic_controller_bounded_and_below_T_max():
-    """The issue's safety figure on the whole default suite (≈ 30 s on 2 cores)."""
+    """The benchmark's safety figure on the whole default suite (≈ 30 s on 2 cores)."""
     from training.benchmark import CLASSIC
 
     jobs = [Job(c, s) for s in scenario_names() for c in CLASSIC]
@@ -114,3 +114,70 @@ def test_rl_policies_skipped_with_a_note_without_sb3(tmp_path, monkeypatch, caps
     out = capsys.readouterr().out
     assert "skipping 1 RL policies" in out and "rl-fake" not in out
     assert "| step-up | lqr |" in out and "| step-up | pid |" in out
+
+
+def test_classic_controllers_get_the_default_observer_and_policies_the_one_they_record():
+    """The classic controllers' EKF-UI has the package's default tuning; a saved policy's observer
+    has the tuning its policy.json records (the shipped ones were trained with P0_T = 1 °C²)."""
+    from types import SimpleNamespace
+
+    from controllers.policy import PolicySpec
+    from observers import EKFUI
+    from training.benchmark import make_env, policy_env, policy_folders
+
+    scenario = make_scenario("step-up", scale=0.1)
+    assert make_env(scenario).get_wrapper_attr("observer").tuning == EKFUI().tuning
+    folders = policy_folders()
+    assert folders, "no shipped policies under training/policies"
+    for folder in folders.values():
+        spec = PolicySpec.read(folder)
+        env = policy_env(SimpleNamespace(spec=spec, env_id=spec.env_id), scenario)
+        p0 = env.get_wrapper_attr("observer").tuning.P0
+        assert p0 == tuple(spec.env_kwargs["P0"]) and p0[2] == 1.0, folder
+
+
+@pytest.fixture
+def changed_observer_defaults(monkeypatch):
+    """EKF-UI with every tuning default changed, as a later package version might change them."""
+    from dataclasses import dataclass
+
+    from observers.estimators import EKFUI, SlidingModeTuning
+
+    @dataclass(frozen=True)
+    class Changed(SlidingModeTuning):
+        Q: tuple = (2e-10, 2e-3, 2e-10, 2e10)
+        R: float = 2e-6
+        P0: tuple = (2e-4, 2e-4, 2e-4, 2e14)
+        n_substeps: int | None = 20
+        gate: float = 50.0
+        max_rejections: int = 7
+        rho: float = 1.0
+        epsilon: float = 0.07
+
+    monkeypatch.setattr(EKFUI, "TUNING", Changed)
+    return Changed()
+
+
+def test_saved_policies_keep_the_observer_they_record_whatever_the_defaults(changed_observer_defaults):
+    """policy.json records the observer and its whole tuning; the benchmark's env, evaluate's and
+    PolicyController.make_env build that observer, not the package's present defaults."""
+    from dataclasses import asdict, fields
+    from types import SimpleNamespace
+
+    from controllers.policy import PolicyController, PolicySpec
+    from observers.estimators import SlidingModeTuning
+    from training.benchmark import make_env, policy_env, policy_folders
+
+    scenario = make_scenario("step-up", scale=0.1)
+    assert make_env(scenario).get_wrapper_attr("observer").tuning == changed_observer_defaults
+    for folder in policy_folders().values():
+        spec = PolicySpec.read(folder)
+        assert spec.env_kwargs["observer"] == "ekf_ui", folder
+        recorded = {f.name: spec.env_kwargs[f.name] for f in fields(SlidingModeTuning)}
+        controller = PolicyController(
+            SimpleNamespace(), wrappers=spec.wrappers, voltage_range=spec.voltage_range, spec=spec
+        )
+        for env in (policy_env(controller, scenario), controller.make_env(task="hold")):
+            tuning = asdict(env.get_wrapper_attr("observer").tuning)
+            assert {k: list(v) if isinstance(v, tuple) else v for k, v in tuning.items()} == recorded, folder
+            env.close()

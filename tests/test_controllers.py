@@ -102,7 +102,7 @@ def test_reduced_linearisation_is_controllable_and_matches_the_plant():
     # the branch slope dθ/dT of the quasi-static loop equals the reduced model's DC gain ratio
     dc = -np.linalg.solve(Ar[:2, :2], Ar[:2, 2:3])[0, 0]
     assert dc == pytest.approx(branch_curve(p, "heating").slope(op.temperature), rel=0.15)
-    assert 1.5 < math.degrees(dc) < 5.0  # ≈ 3° per °C inside the band (MODEL.md, issue design note)
+    assert 1.5 < math.degrees(dc) < 5.0  # ≈ 3° per °C inside the band (docs/controllers.md)
 
 
 def _step_up(controller, env_id="sma_gym:SMAArm-v0", **kw):
@@ -134,16 +134,24 @@ def test_lqr_step_up_full_state_figures(env):
     assert peak_T < T_max
 
 
-def test_lqr_step_up_on_ekf_ui_figures(env):
-    """The issue's figures for LQR on the EKF-UI estimate, with the benchmark's observer tuning."""
-    from training.benchmark import OBSERVER_TUNING
-
-    c = controllers.LQR.from_env(env)
-    settle, overshoot, steady, peak_T, T_max = _step_up(c, "sma_gym:SMAArmEstimated-v0", **OBSERVER_TUNING)
+def test_lqr_step_up_on_the_default_estimated_env_figures():
+    """LQR designed from ``SMAArmEstimated-v0`` with every default (EKF-UI and its default tuning):
+    a 20° step up from cold settles into 0.5° within 4 s, overshoots at most 1.5°, holds 0.2°."""
+    c = controllers.LQR.from_env(gym.make("sma_gym:SMAArmEstimated-v0"))
+    settle, overshoot, steady, peak_T, T_max = _step_up(c, "sma_gym:SMAArmEstimated-v0")
     assert settle <= 4.0
     assert overshoot <= 1.5
     assert steady <= 0.2
     assert peak_T < T_max
+
+
+def test_lqr_step_up_overheats_with_a_large_initial_temperature_variance():
+    """Why the default P0_T is small: with the paper study's P0_T = 1 °C² (for a start 3 °C off),
+    T̂ runs low in the band and LQR on the same step overshoots and does not settle in 10 s."""
+    study_p0 = (1e-4, 1e-4, 1.0, 1e14)
+    c = controllers.LQR.from_env(gym.make("sma_gym:SMAArmEstimated-v0", P0=study_p0))
+    settle, overshoot, *_ = _step_up(c, "sma_gym:SMAArmEstimated-v0", P0=study_p0)
+    assert overshoot > 1.5 and settle > 4.0
 
 
 def test_sliding_mode_and_pid_step_up_bounded(env):

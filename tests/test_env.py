@@ -11,11 +11,11 @@ from gymnasium.utils.env_checker import check_env
 
 import sma_gym
 from sma_gym import SMAArmEnv, SMAArmParams
-from sma_gym.statics import reachable_range
+from sma_gym.statics import constitutive_stress, reachable_range
 from sma_gym.tasks import COOLING_HOLD_S, TASKS
 
 # The only warnings we accept from the checkers: the action is a voltage in [0, V_max] by design
-# (DESIGN.md; RL users rescale it with gymnasium.wrappers.RescaleAction), and gymnasium says of
+# (docs/api.md; RL users rescale it with gymnasium.wrappers.RescaleAction), and gymnasium says of
 # every wrapped env (SMAArmEstimated-v0 is an observer wrapper by design) that it is one.
 ALLOWED_WARNINGS = (
     "recommend using a symmetric and normalized",
@@ -34,7 +34,7 @@ def run_checked(fn):
 
 def made(env_id, **kwargs):
     """The env that the id's entry point builds, without gym.make's own checker wrappers."""
-    return gym.make(env_id, disable_env_checker=True, **kwargs).env
+    return gym.make(env_id, disable_env_checker=True, max_episode_steps=-1, **kwargs).env
 
 
 @pytest.mark.parametrize("env_id", sma_gym.ENV_IDS)
@@ -146,6 +146,55 @@ def test_out_of_box_action_is_clipped(action, applied):
 
 
 @pytest.mark.parametrize(
+    "action", [np.array(["2.0"]), None, {"voltage": 2.0}, "2.0", np.array([True]), [None], np.array([1j])]
+)
+def test_non_numeric_action_raises_type_error_and_changes_nothing(action):
+    env = SMAArmEnv()
+    env.reset(seed=0)
+    before = env.state
+    with pytest.raises(TypeError, match=r"action must be a numeric array of shape \(1,\)"):
+        env.step(action)
+    np.testing.assert_array_equal(env.state, before)
+    *_, info = env.step([2])  # a list of numbers (here an int) is a voltage
+    assert info["voltage"] == 2.0 and info["time"] == pytest.approx(env.dt)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error"),
+    [
+        ({"terminate_on_over_temperature": "no"}, TypeError),
+        ({"terminate_on_over_temperature": 0}, TypeError),
+        ({"terminate_on_over_temperature": None}, TypeError),
+        ({"dt": True}, ValueError),
+        ({"measurement_noise_std": False}, ValueError),
+        ({"task": ["steps"]}, ValueError),
+    ],
+)
+def test_constructor_refuses_bools_as_numbers_and_numbers_as_bools(kwargs, error):
+    with pytest.raises(error, match=next(iter(kwargs))):
+        SMAArmEnv(**kwargs)
+
+
+def test_constructor_accepts_numpy_scalars():
+    numpy = {"measurement_noise_std": np.float32(0.0), "terminate_on_over_temperature": np.bool_(False)}
+    env = SMAArmEnv(dt=np.float64(0.02), **numpy)
+    assert env.dt == 0.02 and env.n_substeps == 20 and env.measurement_noise_std == 0.0
+    assert env.terminate_on_over_temperature is False
+
+
+def test_over_stress_flags_stress_above_sigma_max():
+    env = SMAArmEnv(params={"sigma_max": 120e6}, task="hold")
+    _, info = env.reset(seed=0)
+    assert info["over_stress"] is False  # σ_cold ≈ 99.9 MPa
+    flags = []
+    for _ in range(200):  # 5 V contracts the wire against the spring: σ passes 120 MPa
+        *_, info = env.step(np.array([5.0], dtype=np.float32))
+        assert type(info["over_stress"]) is bool and info["over_stress"] == (info["state"][3] > 120e6)
+        flags.append(info["over_stress"])
+    assert not flags[0] and flags[-1]
+
+
+@pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         ({"dt": 0.0105}, "whole multiple"),
@@ -176,7 +225,9 @@ def test_info_and_observation_contents():
         and obs[1] == np.float32(info["reference"])
     )
     obs, _, _, _, info = env.step(np.array([3.0], dtype=np.float32))
-    assert set(info) == {"state", "martensite_rate", "reference", "voltage", "time", "over_temperature"}
+    assert set(info) == {
+        "state", "martensite_rate", "reference", "voltage", "time", "over_temperature", "over_stress"
+    }  # fmt: skip
     assert info["time"] == pytest.approx(0.01) and info["voltage"] == 3.0
     assert obs[0] == np.float32(info["state"][0])
 
@@ -194,7 +245,7 @@ def test_measurement_noise_has_the_requested_spread():
 
 def test_reset_options_state_and_reference():
     env = SMAArmEnv()
-    x0 = [0.1, 0.0, 90.0, 130e6, 0.3]
+    x0 = [0.1, 0.0, 90.0, constitutive_stress(0.1, 0.3, 90.0, SMAArmParams()), 0.3]
     _, info = env.reset(seed=0, options={"state": x0, "reference": 0.2})
     np.testing.assert_array_equal(info["state"], x0)
     for _ in range(10):

@@ -1,4 +1,4 @@
-"""Observers: the study's figures (issue 3), covariance health, bad input, gating, the wrapper."""
+"""Observers: the study's accuracy targets, covariance health, bad input, gating, the wrapper."""
 
 from __future__ import annotations
 
@@ -24,10 +24,11 @@ from observers.study import (
 )
 from sma_gym import SMAArmParams
 from sma_gym.env import SMAArmEnv
+from sma_gym.statics import constitutive_stress
 
 UI, PLAIN = "EKF-UI (paper)", "EKF (d̂ ≡ 0, same Q)"
 ALLOWED_WARNINGS = (
-    # the [0, 5] V action box is the physical voltage range, by design (DESIGN.md)
+    # the [0, 5] V action box is the physical voltage range, by design (docs/api.md)
     "symmetric and normalized",
     # gymnasium's checker says this of every wrapper: the estimated env *is* a wrapper by design
     "is different from the unwrapped",
@@ -39,8 +40,8 @@ def study():
     return run_study(StudyConfig(seed=0), mismatch=True)
 
 
-# --- the issue's figures ------------------------------------------------------------------
-def test_ekf_ui_meets_the_issue_accuracy(study):
+# --- the accuracy targets ------------------------------------------------------------------
+def test_ekf_ui_meets_the_accuracy_targets(study):
     m = study.metrics[UI]
     assert m["theta_deg"] < 0.05
     assert m["T"] < 1.0
@@ -285,7 +286,7 @@ def test_make_rebuilds_from_spec_with_its_keywords():
 def test_wrapper_observation_info_and_initial_guess():
     params = SMAArmParams()
     env = gym.make("sma_gym:SMAArmEstimated-v0", task="hold")
-    true_start = [0.1, 0.0, 70.0, 1.3e8, 0.4]
+    true_start = [0.1, 0.0, 70.0, constitutive_stress(0.1, 0.4, 70.0, params), 0.4]
     obs, info = env.reset(seed=0, options={"state": true_start})
     np.testing.assert_allclose(info["estimate"][:4], params.cold_state()[:4])  # not the truth
     assert obs.dtype == np.float32 and obs.shape == (6,) and env.observation_space.contains(obs)
@@ -368,7 +369,7 @@ def test_closed_loop_preset_keeps_temperature_through_a_sustained_transformation
     from observers.study import TRANSFORMATION
 
     preset, aekf = "EKF-UI (closed-loop preset)", "AEKF (ξ̇ random-walk state)"
-    m = study.metrics[preset]  # still within the issue's figures on the paper's study
+    m = study.metrics[preset]  # still within the accuracy targets on the paper's study
     assert m["theta_deg"] < 0.05 and m["T"] < 1.0 and m["sigma_MPa"] < 2.0 and m["d_corr"] >= 0.8
     run = run_study(TRANSFORMATION, mismatch=False)
     assert run.metrics[preset]["T_max"] < 1.0
@@ -377,3 +378,108 @@ def test_closed_loop_preset_keeps_temperature_through_a_sustained_transformation
     assert run.metrics[UI]["T_max"] > 2.0 * run.metrics[preset]["T_max"]
     for row in run.metrics.values():
         assert row["finite"] and row["events"] == 0
+
+
+# --- input checks and the tunings known to diverge --------------------------------------------
+@pytest.mark.parametrize("cls", [EKFUI, EKF, AugmentedEKF])
+def test_voltage_outside_the_supply_range_is_clipped_as_the_env_does(cls):
+    a, b = cls(), cls()
+    a.step(1e6, -0.35)  # once a silent re-initialisation (the prediction overflowed)
+    b.step(5.0, -0.35)
+    assert a.last_event == core.EVENT_NONE
+    for _ in range(60):  # −5 V would heat like +5 V in the V² model
+        a.step(-5.0, -0.35)
+        b.step(0.0, -0.35)
+    np.testing.assert_array_equal(a.estimate, b.estimate)
+    np.testing.assert_array_equal(a.P, b.P)
+    y = np.full(3, -0.35)
+    out = cls().run(np.array([-5.0, 1e6, 7.0]), y)["estimate"]
+    np.testing.assert_array_equal(out, cls().run(np.array([0.0, 5.0, 5.0]), y)["estimate"])
+
+
+def test_batched_observer_clips_and_checks_inputs_before_moving_any_filter():
+    from observers.vector import BatchedObserver
+
+    batched = BatchedObserver(EKFUI(), 3)
+    before = batched.estimate
+    with pytest.raises(ValueError, match="filter 1 must be finite"):
+        batched.advance(np.array([1.0, np.inf, 1.0]), np.full(3, -0.35))
+    np.testing.assert_array_equal(batched.estimate, before)
+    with pytest.raises(TypeError, match="voltages"):
+        batched.advance(np.array(["1", "1", "1"]), np.full(3, -0.35))
+    with pytest.raises(ValueError, match="active"):
+        batched.advance(np.ones(3), np.full(3, -0.35), active=[1, 1, 1])
+    batched.advance(np.array([-5.0, 1e6, 2.0]), np.full(3, -0.35))
+    scalars = [EKFUI() for _ in range(3)]
+    for est, volts in zip(scalars, (0.0, 5.0, 2.0), strict=True):
+        est.step(volts, -0.35)
+    np.testing.assert_array_equal(batched.estimate, np.array([est.estimate for est in scalars]))
+
+
+@pytest.mark.parametrize("bad", ["2.0", None, True, {"volts": 1.0}, np.array(["2.0"]), [1.0, 2.0]])
+def test_non_numeric_observer_input_raises_type_error_naming_it(bad):
+    est = EKFUI()
+    before = est.estimate
+    with pytest.raises(TypeError, match="voltage must be a real number"):
+        est.step(bad, -0.35)
+    with pytest.raises(TypeError, match="measured_angle must be a real number"):
+        est.step(1.0, bad)
+    np.testing.assert_array_equal(est.estimate, before)
+    with pytest.raises(TypeError, match="voltages"):
+        est.run(np.array(["1.0"] * 3), np.zeros(3))
+    est.step(np.float32(1.0), np.array([-0.35]))  # numpy scalars and one-element arrays are numbers
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"rho": 1e9}, r"rho=1000000000.0 1/s at dt=0.01 s .* at most 0.2 \(rho <= 20 1/s"),
+        ({"rho": 20.5}, "rho=20.5"),
+        ({"dt": 0.1, "rho": 2.5}, "rho=2.5"),
+        ({"dt": 0.03, "n_substeps": 1}, r"n_substeps=1 at dt=0.03 s.* by 1.623 .*\(n_substeps=2 gives"),
+        ({"Q": ("1e-10", 1e-3, 1e-10, 1e10)}, "Q must be"),
+        ({"rho": "2"}, "rho must be a real number"),
+        ({"dt": True}, "dt must be a real number"),
+    ],
+)
+def test_tunings_known_to_diverge_or_not_numbers_are_refused(kwargs, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        EKFUI(**kwargs)
+    EKFUI(rho=20.0), EKFUI(dt=0.1), EKFUI(dt=0.03, n_substeps=2)  # the bounds themselves pass
+
+
+def test_default_substeps_double_until_the_prediction_stops_growing():
+    est = EKF(params={"b": 0.0}, dt=0.1)  # undamped: Euler grows the wire–arm mode at any step
+    assert est.n_substeps == 200
+    assert est.euler_growth(100) > 1.1 >= est.euler_growth(200)
+    assert EKF(dt=0.1).n_substeps == 100  # the damped default arm keeps ⌈dt / 1 ms⌉
+
+
+def test_the_refused_tunings_do_diverge(monkeypatch):
+    """The rules are not arbitrary: without them these tunings lose the arm, at the bounds they do not."""
+    from observers import estimators
+
+    monkeypatch.setattr(estimators, "SLIDING_STEP_MAX", math.inf)
+    monkeypatch.setattr(estimators, "EULER_GROWTH_MAX", math.inf)
+
+    def max_theta_error_deg(dt: float, **tuning) -> float:
+        tr = simulate_plant(None, StudyConfig(seconds=20.0, dt=dt))
+        out = EKFUI(dt=dt, **tuning).run(tr.voltage, tr.measured)["estimate"]
+        return float(np.degrees(np.abs(out[:, 0] - tr.state[:, 0])).max())
+
+    assert max_theta_error_deg(0.01, rho=20.0) < 60.0  # rho·dt = 0.2: degraded, inside the stroke
+    assert max_theta_error_deg(0.01, rho=100.0) > 150.0  # rho·dt = 1: beyond the arm's whole stroke
+    assert max_theta_error_deg(0.03, n_substeps=2) < 5.0
+    assert max_theta_error_deg(0.03, n_substeps=1) > 1e6  # growth 1.62 per interval
+
+
+def test_estimated_envs_pass_the_over_stress_flag_through():
+    env_id, kw = "sma_gym:SMAArmEstimated-v0", {"params": {"sigma_max": 1.2e8}, "task": "hold"}
+    env = gym.make(env_id, **kw)
+    vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    assert env.reset(seed=0)[1]["over_stress"] is False and not vec.reset(seed=0)[1]["over_stress"].any()
+    for _ in range(110):  # 5 V contracts the wire: σ passes 120 MPa after ≈ 1 s, below T_max
+        *_, info = env.step(np.array([5.0], dtype=np.float32))
+        *_, vector_info = vec.step(np.full((2, 1), 5.0, dtype=np.float32))
+    assert info["over_stress"] is True and info["state"][2] < 120.0
+    assert vector_info["over_stress"].all() and vector_info["_over_stress"].all()

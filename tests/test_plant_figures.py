@@ -1,4 +1,4 @@
-"""The plant against the figures of MODEL.md §5 (default parameters, h0 = 20)."""
+"""The plant against the figures of docs/model.md §5 (default parameters, h0 = 20)."""
 
 import numpy as np
 import pytest

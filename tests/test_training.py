@@ -109,6 +109,8 @@ def test_hyperparams_files_parse_for_both_env_ids(algo):
 def test_hyperparam_overrides_and_errors(tmp_path):
     key, value = parse_assignment("learning_rate=1e-3")
     assert (key, value) == ("learning_rate", 1e-3)
+    assert parse_assignment("P0=[1e-4, 1e-4, 1, 1e14]") == ("P0", [1e-4, 1e-4, 1, 1e14])
+    assert parse_assignment("x={a: [2E+3, e5]}") == ("x", {"a": [2000.0, "e5"]})
     hp = load_hyperparams("ppo", "SMAArm-v0", overrides={"n_envs": 3, "n_timesteps": 1000})
     zoo = ZooConfig.parse(hp)
     assert zoo.n_envs == 3 and zoo.n_timesteps == 1000
@@ -189,6 +191,33 @@ def test_resume_continues_the_step_count(tmp_path, algo):
         train(tiny_config(tmp_path / "empty", algo), resume=True)
 
 
+def test_a_run_folder_belongs_to_one_run(tmp_path):
+    """A fresh run refuses a used folder unless forced; every run ends with an evaluation, so
+    best/ and the evaluation rows are its own."""
+    from training.cli import UsageError
+    from training.train import prepare_folder
+
+    first = train(tiny_config(tmp_path, "ppo", n_timesteps=384))
+    assert PolicySpec.read(first.out / "best").timesteps in (128, 256, 384)
+    shorter = tiny_config(tmp_path, "ppo", n_timesteps=128, eval_freq=1000)  # no periodic evaluation
+    with pytest.raises(UsageError, match="already holds files"):
+        train(shorter)
+    assert PolicySpec.read(first.out / "final").timesteps == 384  # refused before touching it
+    second = train(shorter, force=True)
+    rows = (second.out / "evaluations.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == [128]  # the end-of-run evaluation, and only it
+    assert PolicySpec.read(second.out / "best").timesteps == 128
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ppo"]  # nothing left aside
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "keep.txt").write_text("mine")
+    with pytest.raises(UsageError, match=r"holds no run\.json"):
+        prepare_folder(other, force=True)
+    assert (other / "keep.txt").read_text() == "mine"
+    with pytest.raises(UsageError, match="give one of them"):
+        prepare_folder(other, resume=True, force=True)
+
+
 def test_ctrl_c_saves_a_checkpoint_before_exiting(tmp_path, monkeypatch):
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -226,6 +255,23 @@ def test_train_config_refuses_env_kwargs_it_cannot_record():
         TrainConfig(algo="ppo", out=Path("unused"), env_kwargs={"params": SMAArmParams()})
     ok = TrainConfig(algo="ppo", out=Path("unused"), env_kwargs={"params": {"h0": 30.0}})
     assert ok.env_kwargs["params"]["h0"] == 30.0
+
+
+def test_a_policy_records_its_observer_and_its_whole_tuning(tmp_path):
+    """policy.json names the observer and every tuning field, defaults resolved (the sub-step
+    count), so later package defaults cannot change a saved policy's observer."""
+    from dataclasses import asdict
+
+    from observers import EKFUI
+
+    config = TrainConfig(algo="ppo", out=tmp_path, env_id="SMAArmEstimated-v0", env_kwargs={"rho": 1.5})
+    kw = train_mod._spec(config, (), None, 0).env_kwargs
+    tuning = {**asdict(EKFUI(rho=1.5).tuning), "n_substeps": EKFUI().n_substeps}
+    as_json = {k: list(v) if isinstance(v, tuple) else v for k, v in tuning.items()}
+    assert kw == {"observer": "ekf_ui", **as_json}
+    assert isinstance(kw["n_substeps"], int) and json.loads(json.dumps(kw, allow_nan=False)) == kw
+    plain = TrainConfig(algo="ppo", out=tmp_path, env_id="SMAArm-v0", env_kwargs={"task": "sine"})
+    assert train_mod._spec(plain, (), None, 0).env_kwargs == {"task": "sine"}
 
 
 def test_policy_controller_refuses_a_normalised_model_without_its_chain():

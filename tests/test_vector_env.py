@@ -8,7 +8,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import sma_gym  # noqa: F401  (registers the ids)
-from sma_gym import vector_env
+from sma_gym import SMAArmParams, vector_env
+from sma_gym.statics import constitutive_stress
 from sma_gym.vector_env import SMAArmVectorEnv
 
 RANDOMIZE = {"h0": (15.0, 30.0), "m_load": (0.02, 0.04), "A_s0": (66.0, 70.0)}
@@ -116,7 +117,7 @@ def test_disabled_autoreset_with_reset_mask_equals_sync():
 
 
 def test_reset_options_and_seed_list_match_scalar_env():
-    state = [0.1, 0.0, 70.0, 1.2e8, 0.5]
+    state = [0.1, 0.0, 70.0, constitutive_stress(0.1, 0.5, 70.0, SMAArmParams()), 0.5]
     native, sync = make_pair(2, AutoresetMode.NEXT_STEP)
     for kwargs in ({"options": {"state": state, "reference": 0.3}}, {"options": {"reference": 0.2}}):
         assert_same(native.reset(seed=[5, 9], **kwargs), sync.reset(seed=[5, 9], **kwargs))
@@ -153,6 +154,34 @@ def test_same_seed_same_results_and_seeds_differ_between_arms():
     actions = np.full((4, 1), 4.0, dtype=np.float32)
     for _ in range(30):
         assert_same(a.step(actions), b.step(actions))
+
+
+def test_over_stress_equals_sync_and_follows_each_arms_sigma_max():
+    # T_max = 60 °C ends episodes within a second at 5 V: autoresets redraw sigma_max per arm.
+    native, sync = make_pair(
+        3, AutoresetMode.NEXT_STEP, params={"T_max": 60.0}, randomize={"sigma_max": (1.0e8, 1.6e8)}
+    )
+    assert_same(native.reset(seed=2), sync.reset(seed=2))
+    actions = np.full((3, 1), 5.0, dtype=np.float32)
+    flagged, limits = 0, set()
+    for _ in range(300):
+        out = native.step(actions)
+        assert_same(out, sync.step(actions))
+        info, env = out[4], native.unwrapped
+        sigma_max = np.array([p.sigma_max for p in env.episode_params])
+        np.testing.assert_array_equal(info["over_stress"], info["state"][:, 3] > sigma_max)
+        flagged += int(info["over_stress"].sum())
+        limits.update(sigma_max.tolist())
+    assert 0 < flagged < 900 and len(limits) > 3
+
+
+def test_non_numeric_actions_raise_type_error():
+    env = SMAArmVectorEnv(2)
+    env.reset(seed=0)
+    for bad in (np.array([["2.0"], ["1.0"]]), None, [[True], [False]], {"a": 1}):
+        with pytest.raises(TypeError, match=r"actions must be a numeric array of shape \(2, 1\)"):
+            env.step(bad)
+    env.step([[1], [2]])  # integers are volts
 
 
 def test_errors():

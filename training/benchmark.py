@@ -6,9 +6,10 @@ builds its own env and controller, so the results equal a serial run bit for bit
 `write_outputs` writes the Markdown and CSV tables, a JSON of every metric and, per scenario, a
 plot of the controllers' angles, voltages and temperatures, each file atomically.
 
-The classic controllers run on ``SMAArmEstimated-v0`` (EKF-UI on the nominal model, the plant
-possibly off it); saved RL policies under ``training/policies/<name>/`` run on the env their
-``policy.json`` names, with the scenario's reference, plant and noise.
+The classic controllers run on ``SMAArmEstimated-v0`` (EKF-UI with its default tuning, on the
+nominal model, the plant possibly off it); saved RL policies under ``training/policies/<name>/``
+run on the env and observer tuning their ``policy.json`` records, with the scenario's reference,
+plant and noise.
 """
 
 from __future__ import annotations
@@ -26,30 +27,24 @@ from pathlib import Path
 
 from sma_gym._io import write_text
 from sma_gym.plotting import save_figure
+from training.cli import UsageError, add_out_argument, fraction, names, nonnegative_int
 
 HELP = "run every controller (and saved RL policy) on the standard scenarios; write tables and plots"
 
 CLASSIC = ("lqr", "pole-placement", "sliding-mode", "pid")
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 RL_PREFIX = "rl-"
-# EKF-UI tuning of the benchmark: the package defaults, except P0_T = 1e-4 °C² instead of 1 °C².
-# Every episode starts at the cold equilibrium, at T_amb; with P0_T = 1 °C² the filter lets T̂
-# absorb the unmodelled transformation and T̂ runs 2-3 °C low in the band (docs/controllers.md).
-OBSERVER_TUNING = {"P0": (1e-4, 1e-4, 1e-4, 1e14)}
 WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
 
 
 @dataclass(frozen=True)
 class Job:
-    """One benchmark run: controller name, scenario name, seed, time scale of the scenario, and
-    whether the classic controllers' EKF-UI runs with the package's default tuning instead of
-    ``OBSERVER_TUNING``."""
+    """One benchmark run: controller name, scenario name, seed, time scale of the scenario."""
 
     controller: str
     scenario: str
     seed: int = 0
     scale: float = 1.0
-    default_observer: bool = False
 
 
 def nominal_params():
@@ -70,30 +65,24 @@ def scenario_env_kwargs(scenario) -> dict:
     }
 
 
-def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", default_observer: bool = False, **kwargs):
-    """The env of a scenario: its plant, noise and length, the observer on the nominal model
-    (tuned with ``OBSERVER_TUNING`` unless ``default_observer``)."""
-    import gymnasium as gym
+def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
+    """The env of a scenario: its plant, noise and length (as gym.make's time limit), the observer
+    on the nominal model (with ``kwargs``' tuning, default the package's)."""
+    from controllers.policy import make_env as gym_make
 
-    import sma_gym  # noqa: F401 - registers the ids
-
-    params = nominal_params()
     kw = scenario_env_kwargs(scenario)
     if "Estimated" in env_id:
-        kw["observer_params"] = params
-        if not default_observer:
-            kw.update(OBSERVER_TUNING)
+        kw["observer_params"] = nominal_params()
     kw.update(kwargs)
-    return gym.make(env_id, **kw)
+    return gym_make(env_id, **kw)
 
 
 def policy_env(policy, scenario):
-    """The scenario's env for a saved policy: the policy's own env id and keywords, except those
-    the scenario sets; its observer keeps the tuning it was trained with (not the classic
-    controllers' ``OBSERVER_TUNING``)."""
+    """The scenario's env for a saved policy: the policy's own env id and keywords (its observer
+    tuning among them), except those the scenario sets."""
     own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in scenario_env_kwargs(scenario)}
     env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
-    return make_env(scenario, env_id=env_id, default_observer=True, **own)
+    return make_env(scenario, env_id=env_id, **own)
 
 
 def policy_folders(root: Path | None = None) -> dict[str, Path]:
@@ -115,7 +104,7 @@ def rl_available() -> str | None:
     return None
 
 
-def build_controller(name: str, scenario, default_observer: bool = False):
+def build_controller(name: str, scenario):
     """(controller, env) for a job: the controller designed on the nominal model."""
     import controllers
     from sma_gym.env import SMAArmEnv
@@ -138,7 +127,7 @@ def build_controller(name: str, scenario, default_observer: bool = False):
     }
     if name not in builders:
         raise ValueError(f"unknown controller {name!r}; expected one of {CLASSIC} or {RL_PREFIX}<policy>")
-    return builders[name](), make_env(scenario, default_observer=default_observer)
+    return builders[name](), make_env(scenario)
 
 
 def run_episode(controller, scenario, env=None, seed: int = 0):
@@ -193,7 +182,7 @@ def _run_job(job: Job):
     from training.scenarios import make_scenario
 
     scenario = make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
-    controller, env = build_controller(job.controller, scenario, job.default_observer)
+    controller, env = build_controller(job.controller, scenario)
     t0 = time.perf_counter()
     metrics, traj = run_episode(controller, scenario, env, seed=job.seed)
     metrics["wall_s"] = time.perf_counter() - t0
@@ -207,6 +196,8 @@ def run_benchmark(jobs, workers: int = 2, progress=print):
     Returns ``[(job, metrics, trajectory dict)]`` in the order of ``jobs``; ``progress`` gets one
     line per finished job.
     """
+    from training.metrics import progress_line
+
     jobs = list(jobs)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -217,12 +208,7 @@ def run_benchmark(jobs, workers: int = 2, progress=print):
         nonlocal done
         done += 1
         results[i] = res
-        m = res[1]
-        progress(
-            f"[{done}/{len(jobs)}] {res[0].controller:>15} on {res[0].scenario:<16} "
-            f"RMSE {m['rmse_deg']:6.2f}°  peak T {m['peak_T_C']:6.1f} °C  {m['status']}  "
-            f"({m['wall_s']:.1f} s)"
-        )
+        progress(progress_line(done, len(jobs), res[0].controller, res[0].scenario, res[1]))
 
     if workers == 1:
         for i, job in enumerate(jobs):
@@ -352,30 +338,23 @@ def machine_description() -> str:
 
 
 # ---------------------------------------------------------------------------------------------
-def _names(value: str | None, known: list[str], what: str) -> list[str]:
-    if value is None:
-        return known
-    names = [v.strip() for v in value.split(",") if v.strip()]
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise SystemExit(f"unknown {what} {unknown}; expected some of {known}")
-    return names
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """--scenario, --seed and --scale: which scenarios, with which seed, how shortened (benchmark
+    and evaluate)."""
+    parser.add_argument("--scenario", help="comma-separated benchmark scenarios (default: the whole suite)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="scenario and noise seed (default 0)")
+    parser.add_argument(
+        "--scale", type=fraction, default=1.0, help="shorten every scenario by this factor in (0, 1]"
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", help="comma-separated scenarios (default: the whole suite)")
+    add_scenario_arguments(parser)
     parser.add_argument("--controller", help="comma-separated controllers (default: all, RL policies too)")
-    parser.add_argument("--out", type=Path, default=Path("results/benchmark"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="scenario and noise seed (default 0)")
+    add_out_argument(parser, "results/benchmark")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--scale", type=float, default=1.0, help="shorten every scenario by this factor")
     parser.add_argument("--no-plots", action="store_true", help="skip the per-scenario plots")
     parser.add_argument("--no-rl", action="store_true", help="skip saved RL policies")
-    parser.add_argument(
-        "--default-observer",
-        action="store_true",
-        help="run EKF-UI with the package's default tuning (P0_T = 1 °C²) instead of the benchmark's",
-    )
 
 
 def command_line(args: argparse.Namespace) -> str:
@@ -391,18 +370,16 @@ def command_line(args: argparse.Namespace) -> str:
     ):
         if value != default:
             parts += [flag, str(value)]
-    flags = (
-        ("--no-plots", args.no_plots),
-        ("--no-rl", args.no_rl),
-        ("--default-observer", args.default_observer),
-    )
-    parts += [flag for flag, on in flags if on]
+    parts += [flag for flag, on in (("--no-plots", args.no_plots), ("--no-rl", args.no_rl)) if on]
     return " ".join(parts)
 
 
 def run(args: argparse.Namespace) -> int:
     from training.scenarios import scenario_names
 
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be an integer >= 1, got {args.jobs}")
+    scenarios = names(args.scenario, scenario_names(), "scenario")
     known = list(CLASSIC)
     if not args.no_rl:
         policies = policy_folders()
@@ -413,9 +390,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"note: skipping {len(policies)} RL policies: {reason}")
         else:
             known += list(policies)
-    controllers_ = _names(args.controller, known, "controller(s)")
-    scenarios = _names(args.scenario, scenario_names(), "scenario(s)")
-    jobs = [Job(c, s, args.seed, args.scale, args.default_observer) for s in scenarios for c in controllers_]
+    controllers_ = names(args.controller, known, "controller")
+    jobs = [Job(c, s, args.seed, args.scale) for s in scenarios for c in controllers_]
     print(
         f"sma-gym benchmark: {len(controllers_)} controllers × {len(scenarios)} scenarios, "
         f"{args.jobs} processes"

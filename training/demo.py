@@ -4,15 +4,19 @@ and a plot of θ, θ_ref, V, T, σ and ξ."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from sma_gym.tasks import TASKS
+from training.cli import add_out_argument, nonnegative_int
 
 HELP = "run one scripted episode of SMAArm-v0, print a summary and write a plot"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
-    parser.add_argument("--task", default="steps", help="reference task (default steps)")
-    parser.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="episode seed (default 0)")
+    parser.add_argument(
+        "--task", choices=sorted(TASKS), default="steps", help="reference task (default steps)"
+    )
+    add_out_argument(parser, "results/demo")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,5 +1,7 @@
-"""``sma-gym evaluate MODEL``: a saved policy on the benchmark's standard scenarios.
+"""``sma-gym evaluate POLICY``: a saved policy on the benchmark's standard scenarios.
 
+POLICY is a policy folder (``training/policies/<name>``, any folder with ``policy.json``) or the
+run folder that ``sma-gym train`` prints (its ``best/`` policy); `policy_folder` resolves it.
 `evaluate_on_scenarios` runs the policy through the scenario suite (``training.scenarios``) with
 the benchmark's env, episode loop and metrics (``training.benchmark``, ``training.metrics``), so
 its rows equal the policy's rows of ``sma-gym benchmark``; ``--compare lqr`` adds classic
@@ -19,7 +21,10 @@ from typing import Any
 
 import numpy as np
 
-HELP = "evaluate a saved policy folder (training/policies/<name>) on the standard scenarios"
+from sma_gym.tasks import TASKS
+from training.cli import UsageError, names, nonnegative_int
+
+HELP = "evaluate a saved policy (a policy folder or a sma-gym train run folder) on the standard scenarios"
 
 
 @dataclass(frozen=True)
@@ -73,19 +78,23 @@ def evaluate_folder(
         env.close()
 
 
-def evaluate_on_scenarios(path: Path, scenarios: list[str], seed: int = 0, scale: float = 1.0, label=None):
+def evaluate_on_scenarios(
+    path: Path, scenarios: list[str], seed: int = 0, scale: float = 1.0, label=None, progress=None
+):
     """The policy in ``path`` through each benchmark scenario, with the benchmark's env, episode
-    loop and metrics; returns ``[(Job, metrics, trajectory dict)]`` as `training.benchmark` does."""
+    loop and metrics; returns ``[(Job, metrics, trajectory dict)]`` as `training.benchmark` does.
+    ``progress`` (e.g. ``print``) gets the benchmark's line for each finished scenario."""
     import time
 
     from controllers.policy import PolicyController
     from training import benchmark
+    from training.metrics import progress_line
     from training.scenarios import make_scenario
 
     controller = PolicyController.load(path)
     name = label or benchmark.RL_PREFIX + Path(path).name
     results = []
-    for scenario_name in scenarios:
+    for i, scenario_name in enumerate(scenarios):
         scenario = make_scenario(scenario_name, seed=seed, params=benchmark.nominal_params(), scale=scale)
         env = benchmark.policy_env(controller, scenario)
         t0 = time.perf_counter()
@@ -93,27 +102,68 @@ def evaluate_on_scenarios(path: Path, scenarios: list[str], seed: int = 0, scale
         metrics["wall_s"] = time.perf_counter() - t0
         env.close()
         results.append((benchmark.Job(name, scenario_name, seed, scale), metrics, traj.as_dict()))
+        if progress is not None:
+            progress(progress_line(i + 1, len(scenarios), name, scenario_name, metrics))
     return results
 
 
+def policy_folder(path: Path) -> tuple[Path, str]:
+    """(policy folder, label) of what ``path`` names: a policy folder (or its ``policy.json``) as
+    is, labelled by its name; a run folder of ``sma-gym train`` by its ``best/`` policy, labelled
+    by the run's name. Anything else, or a policy folder with files missing, raises `UsageError`."""
+    from controllers.policy import POLICY_FILE, PolicySpec
+
+    path = Path(path)
+    if path.name == POLICY_FILE and path.is_file():
+        path = path.parent
+    if not path.exists():
+        raise UsageError(f"{path}: no such folder")
+    if (path / POLICY_FILE).is_file():
+        folder, label = path, path.resolve().name
+    elif (path / "best" / POLICY_FILE).is_file():
+        folder, label = path / "best", path.resolve().name
+    else:
+        raise UsageError(
+            f"{path} is neither a policy folder (it holds no {POLICY_FILE}) nor a run folder of "
+            f"sma-gym train (no best/{POLICY_FILE})"
+        )
+    try:
+        spec = PolicySpec.read(folder)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"{folder / POLICY_FILE} is not a policy spec: {exc}") from exc
+    missing = [n for n in (spec.model_file, spec.vecnormalize_file) if n and not (folder / n).is_file()]
+    if missing:
+        raise UsageError(f"{folder} lacks {', '.join(missing)}, which its {POLICY_FILE} names")
+    return folder, label
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", type=Path, help="a policy folder (holds policy.json)")
-    parser.add_argument("--scenario", help="comma-separated benchmark scenarios (default: the whole suite)")
+    parser.add_argument(
+        "model",
+        type=Path,
+        metavar="POLICY",
+        help="a policy folder (holds policy.json), or a run folder of sma-gym train (its best policy)",
+    )
+    from training.benchmark import add_scenario_arguments
+
+    add_scenario_arguments(parser)
     parser.add_argument(
         "--compare", help="comma-separated classic controllers to run beside it, e.g. lqr,pid"
     )
-    parser.add_argument("--seed", type=int, default=0, help="scenario and noise seed (default 0)")
-    parser.add_argument("--scale", type=float, default=1.0, help="shorten every scenario by this factor")
     parser.add_argument("--out", type=Path, help="write the tables (Markdown, CSV, JSON) and plots here")
     parser.add_argument(
         "--plain", action="store_true", help="no scenario suite: episodes of the env's --task with --seeds"
     )
-    parser.add_argument("--task", default="steps", help="with --plain: the env's reference task")
-    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2], help="with --plain: episode seeds")
+    parser.add_argument(
+        "--task", choices=sorted(TASKS), default="steps", help="with --plain: the env's reference task"
+    )
+    parser.add_argument(
+        "--seeds", type=nonnegative_int, nargs="+", default=[0, 1, 2], help="with --plain: episode seeds"
+    )
 
 
-def _plain(args: argparse.Namespace) -> int:
-    rows = evaluate_folder(args.model, args.seeds, args.task, {})
+def _plain(args: argparse.Namespace, folder: Path) -> int:
+    rows = evaluate_folder(folder, args.seeds, args.task, {})
     header = "| seed | RMSE (°) | peak T (°C) | energy (J) | over T_max | return |"
     lines = [header, "|---|---|---|---|---|---|"]
     for seed, m in zip(args.seeds, rows, strict=True):
@@ -123,7 +173,7 @@ def _plain(args: argparse.Namespace) -> int:
         )
     rmse = np.mean([m.rmse_deg for m in rows])
     lines.append(f"| mean | {rmse:.2f} | {max(m.peak_T for m in rows):.1f} | | | |")
-    print(f"{args.model} on task {args.task!r}:")
+    print(f"{folder} on task {args.task!r}:")
     print("\n".join(lines))
     if args.out is not None:
         from sma_gym._io import write_text
@@ -139,31 +189,33 @@ def _plain(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from training import benchmark
+    from training.scenarios import scenario_names
+
+    scenarios = names(args.scenario, scenario_names(), "scenario")
+    compare = [] if args.compare is None else names(args.compare, benchmark.CLASSIC, "--compare controller")
+    folder, label = policy_folder(args.model)
+    from controllers.policy import POLICY_FILE, PolicySpec
+
+    spec = PolicySpec.read(folder)
+    print(f"policy: {folder / POLICY_FILE} ({spec.algo}, {spec.timesteps} agent steps on {spec.env_id})")
     import torch
 
     torch.set_num_threads(1)
     if args.plain:
-        return _plain(args)
-    return _scenarios(args)
+        return _plain(args, folder)
+    return _scenarios(args, folder, benchmark.RL_PREFIX + label, scenarios, compare)
 
 
-def _scenarios(args: argparse.Namespace) -> int:
+def _scenarios(args: argparse.Namespace, folder: Path, label: str, scenarios, compare) -> int:
     from training import benchmark
-    from training.scenarios import scenario_names
 
-    known = scenario_names()
-    scenarios = known if args.scenario is None else [s.strip() for s in args.scenario.split(",") if s.strip()]
-    unknown = [s for s in scenarios if s not in known]
-    if unknown:
-        raise ValueError(f"unknown scenario(s) {unknown}; expected some of {known}")
-    results = evaluate_on_scenarios(args.model, scenarios, args.seed, args.scale)
-    if args.compare:
-        names = [c.strip() for c in args.compare.split(",") if c.strip()]
-        bad = [c for c in names if c not in benchmark.CLASSIC]
-        if bad:
-            raise ValueError(f"--compare takes classic controllers {benchmark.CLASSIC}, got {bad}")
-        jobs = [benchmark.Job(c, s, args.seed, args.scale) for s in scenarios for c in names]
-        results += benchmark.run_benchmark(jobs, workers=1, progress=lambda line: None)
+    print(f"sma-gym evaluate: {label} on {len(scenarios)} scenarios")
+    results = evaluate_on_scenarios(folder, scenarios, args.seed, args.scale, label=label, progress=print)
+    if compare:
+        jobs = [benchmark.Job(c, s, args.seed, args.scale) for s in scenarios for c in compare]
+        print(f"and {len(jobs)} runs of {', '.join(compare)} beside it")
+        results += benchmark.run_benchmark(jobs, workers=1, progress=print)
     header, rows = benchmark.results_table(results)
     md = benchmark.markdown(header, rows)
     print(md)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["METRIC_COLUMNS", "Trajectory", "episode_metrics", "step_response"]
+__all__ = ["METRIC_COLUMNS", "Trajectory", "episode_metrics", "progress_line", "step_response"]
 
 SETTLE_BAND_DEG = 0.5
 SETTLE_FRACTION = 0.02
@@ -28,6 +28,15 @@ METRIC_COLUMNS = (
     ("observer_rmse_theta_deg", "obs θ RMSE °", "{:.3f}"),
     ("observer_rmse_T_C", "obs T RMSE °C", "{:.2f}"),
 )
+
+
+def progress_line(done: int, total: int, controller: str, scenario: str, m) -> str:
+    """The one line printed when a run finishes: its number, names, RMSE (°), peak T (°C),
+    status and wall time (s), from the metrics dict ``m`` (with ``"status"`` and ``"wall_s"``)."""
+    return (
+        f"[{done}/{total}] {controller:>15} on {scenario:<16} "
+        f"RMSE {m['rmse_deg']:6.2f}°  peak T {m['peak_T_C']:6.1f} °C  {m['status']}  ({m['wall_s']:.1f} s)"
+    )
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import io
 from pathlib import Path
 
 from sma_gym._io import write_text
+from training.cli import add_out_argument, nonnegative_int
 
 HELP = "run the paper's observer simulation study: Figs. 3-5 equivalents and RMSE tables"
 
@@ -32,8 +33,8 @@ COLUMNS = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="measurement-noise seed (default 0)")
+    add_out_argument(parser, "results/reproduce")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="measurement-noise seed (default 0)")
     parser.add_argument("--no-mismatch", action="store_true", help="skip the ±20 %% mismatch runs")
 
 
@@ -172,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     md, csv_text = tables(
         [("sustained transformation", transformation.metrics)],
         "Sustained transformation (5 V for 1 s, 1.75 V until 3 s, 1 V until 10 s, 0 V until 20 s), "
-        "observers started at the true cold equilibrium; errors over the whole run.",
+        "observers started at the true cold equilibrium with the study's P0 (T variance 1 °C²); "
+        "errors over the whole run.",
     )
     write_text(out / "transformation.md", md)
     write_text(out / "transformation.csv", csv_text)

@@ -9,9 +9,9 @@ serve the zoo. Nothing here imports torch or SB3 at module level.
 from __future__ import annotations
 
 import ast
-import contextlib
 import importlib
 import os
+import re
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -29,6 +29,8 @@ __all__ = [
     "load_hyperparams",
     "make_env",
     "parse_assignment",
+    "remove_folder",
+    "replace_folder",
     "save_policy",
 ]
 
@@ -39,20 +41,28 @@ OBS_WRAPPERS = {
     "oracle": ("training.rl_wrappers.OracleState", {}),
     "history": ("training.rl_wrappers.AngleHistory", {"length": 8}),
 }
+EXPONENT_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 ZOO_ONLY = ("frame_stack", "callback", "vec_env_wrapper", "normalize_kwargs")  # not supported here
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"key=value"`` → (key, value) with the value read as YAML (numbers, lists, strings);
-    ``1e-3``, which YAML 1.1 leaves a string, is a float."""
+    """``"key=value"`` → (key, value) with the value read as YAML (numbers, lists, dicts,
+    strings); a number in exponent notation, ``1e-3``, which YAML 1.1 leaves a string, is a
+    float, inside lists and dicts too (``P0=[1e-4, 1e-4, 1.0, 1e14]``)."""
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
         raise ValueError(f"expected key=value, got {text!r}")
-    parsed = yaml.safe_load(value)
-    if isinstance(parsed, str):
-        with contextlib.suppress(ValueError):
-            parsed = float(parsed)
-    return key.strip(), parsed
+    return key.strip(), _exponent_floats(yaml.safe_load(value))
+
+
+def _exponent_floats(value: Any) -> Any:
+    if isinstance(value, str) and EXPONENT_NUMBER.fullmatch(value.strip()):
+        return float(value)
+    if isinstance(value, list):
+        return [_exponent_floats(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _exponent_floats(v) for k, v in value.items()}
+    return value
 
 
 def load_hyperparams(
@@ -172,19 +182,33 @@ def _import_class(path: str):
 
 
 def make_env(env_id: str, env_kwargs: Mapping[str, Any], wrappers: Sequence[tuple[str, Mapping[str, Any]]]):
-    """``gym.make(env_id, **env_kwargs)`` wrapped by ``wrappers`` (innermost first)."""
-    import gymnasium as gym
+    """``gym.make(env_id, **env_kwargs)`` (an ``episode_seconds`` as gym.make's time limit, see
+    `controllers.policy.make_env`) wrapped by ``wrappers`` (innermost first)."""
     import numpy as np
 
-    import sma_gym  # noqa: F401 - registers the ids
+    from controllers.policy import make_env as gym_make
 
-    env = gym.make(env_id, **dict(env_kwargs))
+    env = gym_make(env_id, **dict(env_kwargs))
     for name, kwargs in wrappers:
         kwargs = dict(kwargs)
         if name == "gymnasium.wrappers.RescaleAction":  # float32 bounds, as the action box
             kwargs = {k: np.float32(v) for k, v in kwargs.items()}
         env = _import_class(name)(env, **kwargs)
     return env
+
+
+def _move_aside(folder: Path) -> Path:
+    """Rename ``folder`` (one atomic step) into a fresh hidden folder beside it; returns that."""
+    old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
+    os.replace(folder, old / folder.name)
+    return old
+
+
+def remove_folder(folder: str | Path) -> None:
+    """Delete ``folder`` so that it is never seen half-deleted: renamed aside, then removed."""
+    import shutil
+
+    shutil.rmtree(_move_aside(Path(folder)), ignore_errors=True)
 
 
 def replace_folder(folder: str | Path, write: Callable[[Path], object]) -> Path:
@@ -201,10 +225,7 @@ def replace_folder(folder: str | Path, write: Callable[[Path], object]) -> Path:
     try:
         write(tmp)
         os.chmod(tmp, 0o777 & ~current_umask())
-        old = None
-        if folder.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
-            os.replace(folder, old / folder.name)
+        old = _move_aside(folder) if folder.exists() else None
         os.replace(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -83,7 +83,9 @@ def lqr_eval_return(run_folder: str | Path) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="plot learning curves of sma-gym train runs")
+    parser = argparse.ArgumentParser(
+        description="plot learning curves of sma-gym train runs", allow_abbrev=False
+    )
     parser.add_argument("csv", nargs="+", type=Path, help="evaluations.csv files (one group each)")
     parser.add_argument("-o", "--out", type=Path, required=True, help="PNG to write")
     parser.add_argument("--title", default="")

@@ -9,7 +9,10 @@ A run folder (``--out``) receives:
 - ``evaluations.csv`` (agent steps, wall seconds, mean evaluation return), ``tb/`` (TensorBoard)
   and ``run.json`` (the resolved configuration).
 
-Every file is written to a temporary name and renamed. Ctrl-C saves a checkpoint and ``final/``.
+Every run ends with an evaluation (unless one was just made), so ``best/`` and the evaluation
+rows are always the run's own; a fresh run refuses a folder that already holds files unless told
+to clear it (``force``). Every file is written to a temporary name and renamed. Ctrl-C saves a
+checkpoint and ``final/``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from sma_gym._io import atomic_write, write_text
+from training.cli import UsageError, nonnegative_int
 from training.rl_common import (
     ALGOS,
     OBS_WRAPPERS,
@@ -32,6 +36,7 @@ from training.rl_common import (
     load_hyperparams,
     make_env,
     parse_assignment,
+    remove_folder,
     replace_folder,
     save_policy,
 )
@@ -40,6 +45,7 @@ HELP = "train PPO, SAC or TD3 on an sma-gym env (hyperparameters from training/h
 DEFAULT_ENV_ID = "SMAArmEstimated-v0"
 EVAL_SEED_OFFSET = 1_000_003
 RESCALE = "gymnasium.wrappers.RescaleAction"
+RUN_FILE = "run.json"  # every run folder holds it: what --force is allowed to clear
 
 
 @dataclass(frozen=True)
@@ -120,16 +126,33 @@ def _vec_env(config: TrainConfig, chain, n_envs: int):
     return DummyVecEnv([factory] * n_envs)
 
 
+def recorded_env_kwargs(env, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` plus, when ``env`` estimates its state, the observer's name and every field
+    of its tuning, defaults resolved (the sub-step count it chose): what a saved policy records,
+    so that later package defaults cannot change the observer it was trained with."""
+    import dataclasses
+
+    try:
+        observer, name = env.get_wrapper_attr("observer"), env.get_wrapper_attr("observer_name")
+    except AttributeError:  # no observer (SMAArm-v0)
+        return dict(env_kwargs)
+    tuning = dataclasses.asdict(observer.tuning)
+    tuning["n_substeps"] = observer.n_substeps
+    record = {"observer": name, **{k: list(v) if isinstance(v, tuple) else v for k, v in tuning.items()}}
+    return {**{k: v for k, v in env_kwargs.items() if k not in record}, **record}
+
+
 def _spec(config: TrainConfig, chain, vecnormalize, timesteps: int):
     from controllers.policy import PolicySpec
 
     base = make_env(config.env_id, config.env_kwargs, ())
     space = base.action_space
+    env_kwargs = recorded_env_kwargs(base, config.env_kwargs)
     base.close()
     return PolicySpec(
         algo=config.algo,
         env_id=config.env_id,
-        env_kwargs=dict(config.env_kwargs),
+        env_kwargs=env_kwargs,
         wrappers=chain,
         voltage_range=(float(space.low[0]), float(space.high[0])),
         vecnormalize_file=None if vecnormalize is None else "vecnormalize.pkl",
@@ -200,6 +223,16 @@ def _callbacks(
                 self.eval_env.seed(config.seed + EVAL_SEED_OFFSET)
             return super()._on_step()
 
+        def evaluate_at_end(self) -> None:
+            """One more evaluation of the present model, unless the last one was at this step."""
+            if self.rows and int(self.rows[-1].split(",")[0]) == self.model.num_timesteps:
+                return
+            every, self.eval_freq = self.eval_freq, 1  # every call is an evaluation call
+            try:
+                self._on_step()
+            finally:
+                self.eval_freq = every
+
     class Checkpoint(BaseCallback):
         def __init__(self, every: int) -> None:
             super().__init__()
@@ -229,8 +262,50 @@ def _callbacks(
     return [evaluator, Checkpoint(max(config.checkpoint_freq // zoo.n_envs, 1))]
 
 
-def train(config: TrainConfig, resume: bool = False) -> TrainResult:
-    """Train (or, with ``resume``, continue from the last checkpoint in ``config.out``)."""
+def check_algo_kwargs(algo_cls, zoo: ZooConfig) -> None:
+    """Refuse (`UsageError`) hyperparameters that the SB3 class does not take, or that `train`
+    sets itself, before anything is built."""
+    import inspect
+
+    own = {"self", "policy", "env", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model"}
+    accepted = set(inspect.signature(algo_cls.__init__).parameters) - own
+    unknown = sorted(set(zoo.algo_kwargs) - accepted - {"noise_type", "noise_std"})
+    if unknown:
+        raise UsageError(
+            f"hyperparameter(s) {unknown} are not {algo_cls.__name__} keywords; "
+            f"expected some of {sorted(accepted)}"
+        )
+
+
+def prepare_folder(out: Path, resume: bool = False, force: bool = False) -> None:
+    """Make ``out`` ready for a run. A fresh run needs a new or empty folder; ``force`` first
+    clears one that holds an earlier run (it must hold ``run.json``: nothing else is deleted),
+    renamed aside and then removed, so it is never left half-deleted. ``resume`` keeps it.
+    Raises `UsageError` for a folder in use, a file, or ``resume`` with ``force``."""
+    if resume and force:
+        raise UsageError("--resume continues the run in the folder and --force clears it: give one of them")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"the run folder {out} is a file")
+    if not resume and out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise UsageError(
+                f"{out} already holds files (an earlier run?): continue that run with --resume, clear "
+                f"it with --force, or choose another --out"
+            )
+        if not (out / RUN_FILE).is_file():
+            raise UsageError(
+                f"--force clears only a run folder; {out} holds no {RUN_FILE}: choose another --out"
+            )
+        if Path.cwd().resolve().is_relative_to(out.resolve()):
+            raise UsageError(f"--force will not clear {out}: it holds the current directory")
+        remove_folder(out)
+    if not resume:
+        out.mkdir(parents=True, exist_ok=True)
+
+
+def train(config: TrainConfig, resume: bool = False, force: bool = False) -> TrainResult:
+    """Train (or, with ``resume``, continue from the last checkpoint in ``config.out``; with
+    ``force``, start afresh in a folder that holds an earlier run: see `prepare_folder`)."""
     import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.vec_env import VecNormalize
@@ -239,13 +314,14 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[config.algo]
     off_policy = config.algo != "ppo"
     zoo, chain = resolve(config)
+    check_algo_kwargs(algo_cls, zoo)
     total = config.n_timesteps or zoo.n_timesteps
     out = config.out
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_folder(out, resume, force)
     checkpoints = _Checkpoints(out / "checkpoints")
     last = checkpoints.last() if resume else None
     if resume and last is None:
-        raise ValueError(f"--resume: no checkpoint in {out / 'checkpoints'} (last.json is missing)")
+        raise UsageError(f"--resume: no checkpoint in {out / 'checkpoints'} (last.json is missing)")
 
     env = _vec_env(config, chain, zoo.n_envs)
     eval_env = _vec_env(config, chain, 1)
@@ -266,7 +342,7 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     if last is None:
         env.seed(config.seed)
         write_text(
-            out / "run.json", json.dumps(_run_record(config, zoo, chain, total), indent=2, default=str) + "\n"
+            out / RUN_FILE, json.dumps(_run_record(config, zoo, chain, total), indent=2, default=str) + "\n"
         )
         model = algo_cls(
             zoo.policy,
@@ -288,25 +364,22 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     t0 = time.perf_counter()
     resumed_at = None if last is None else int(model.num_timesteps)
     callbacks = _callbacks(config, chain, zoo, eval_env, checkpoints, off_policy, t0, resumed_at)
-    remaining = max(total - model.num_timesteps, 0)
     interrupted = False
-    try:
-        if remaining:
-            model.learn(
-                remaining,
-                callback=callbacks,
-                progress_bar=config.progress_bar,
-                reset_num_timesteps=last is None,
-                tb_log_name=config.algo.upper(),
-            )
+    try:  # learn(0) too: it sets up the callbacks that the last evaluation below uses
+        model.learn(
+            max(total - model.num_timesteps, 0),
+            callback=callbacks,
+            progress_bar=config.progress_bar,
+            reset_num_timesteps=last is None,
+            tb_log_name=config.algo.upper(),
+        )
     except KeyboardInterrupt:
         interrupted = True
         print(f"\ninterrupted at {model.num_timesteps} steps: saving a checkpoint", file=sys.stderr)
     checkpoints.save(model, off_policy)
     vn = model.get_vec_normalize_env()
     save_policy(out / "final", model, vn, _spec(config, chain, vn, model.num_timesteps))
-    if not (out / "best").is_dir():
-        save_policy(out / "best", model, vn, _spec(config, chain, vn, model.num_timesteps))
+    callbacks[0].evaluate_at_end()  # best/ and the evaluation rows are this run's
     env.close()
     eval_env.close()
     return TrainResult(
@@ -347,11 +420,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--hyperparams-file", type=Path, help="YAML file (default training/hyperparams/<algo>.yml)"
     )
     parser.add_argument("-n", "--n-timesteps", type=int, help="agent steps (default: the YAML's n_timesteps)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument(
-        "--out", type=Path, help="run folder (default runs/<algo>-<env>-<obs-wrapper>-s<seed>)"
+        "--out",
+        type=Path,
+        help="run folder (default runs/<algo>-<env>-<obs-wrapper>-s<seed> in the current directory); "
+        "a fresh run needs it new or empty",
     )
-    parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    again.add_argument("--force", action="store_true", help="clear the earlier run in --out and start afresh")
     parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
@@ -361,25 +439,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The `TrainConfig` of the command line, its hyperparameter entry read and checked: what the
+    user got wrong (a value, an env id without an entry, a missing file) raises `UsageError`."""
     env_id = args.env.split(":")[-1]
     out = args.out or Path("runs") / f"{args.algo}-{env_id}-{args.obs_wrapper}-s{args.seed}"
-    return TrainConfig(
-        algo=args.algo,
-        out=out,
-        env_id=env_id,
-        env_kwargs=dict(parse_assignment(a) for a in args.env_kwargs),
-        obs_wrapper=args.obs_wrapper,
-        hyperparams=dict(parse_assignment(a) for a in args.hyperparams),
-        hyperparams_file=args.hyperparams_file,
-        n_timesteps=args.n_timesteps,
-        seed=args.seed,
-        eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
-        checkpoint_freq=args.checkpoint_freq,
-        progress_bar=not args.no_progress,
-        verbose=args.verbose,
-        command="sma-gym train " + shlex.join(sys.argv[2:]) if sys.argv[1:2] == ["train"] else "",
-    )
+    try:
+        config = TrainConfig(
+            algo=args.algo,
+            out=out,
+            env_id=env_id,
+            env_kwargs=dict(parse_assignment(a) for a in args.env_kwargs),
+            obs_wrapper=args.obs_wrapper,
+            hyperparams=dict(parse_assignment(a) for a in args.hyperparams),
+            hyperparams_file=args.hyperparams_file,
+            n_timesteps=args.n_timesteps,
+            seed=args.seed,
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            checkpoint_freq=args.checkpoint_freq,
+            progress_bar=not args.no_progress,
+            verbose=args.verbose,
+            command="sma-gym train " + shlex.join(sys.argv[2:]) if sys.argv[1:2] == ["train"] else "",
+        )
+        resolve(config)
+    except (ValueError, OSError) as exc:
+        raise UsageError(str(exc)) from exc
+    import gymnasium as gym
+
+    try:  # the env with the user's keywords: an unknown id, keyword or value is theirs to fix
+        make_env(config.env_id, config.env_kwargs, ()).close()
+    except (ValueError, TypeError, gym.error.Error) as exc:
+        raise UsageError(f"--env {config.env_id} --env-kwargs {' '.join(args.env_kwargs)}: {exc}") from exc
+    return config
 
 
 def copy_policy(src: Path, dst: Path) -> None:
@@ -395,12 +486,12 @@ def copy_policy(src: Path, dst: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
-    result = train(config, resume=args.resume)
+    result = train(config, resume=args.resume, force=args.force)
     print(
         f"{config.algo} on {config.env_id} ({config.obs_wrapper}): {result.num_timesteps} agent steps in "
-        f"{result.wall_seconds:.0f} s, best evaluation return {result.best_mean_reward:.1f}; "
-        f"run folder {result.out}"
+        f"{result.wall_seconds:.0f} s, best evaluation return {result.best_mean_reward:.1f}"
     )
+    print(f"run folder: {result.out}  (its best policy: sma-gym evaluate {shlex.quote(str(result.out))})")
     if args.save_policy is not None:
         copy_policy(result.out / "best", args.save_policy)
         print(f"  best policy copied to {args.save_policy}")
