@@ -8,7 +8,20 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["BranchSelector", "Controller", "read_estimate", "read_reference", "unwrapped_params"]
+__all__ = [
+    "ARM_LAG",
+    "SWITCH_BAND",
+    "BranchSelector",
+    "Controller",
+    "read_estimate",
+    "read_reference",
+    "unwrapped_params",
+]
+
+# the error (rad) past which the model-based laws change branch: an overshoot smaller than this
+# is held, since answering it means a trip of ≈ 26 °C across the hysteresis
+SWITCH_BAND = math.radians(1.5)
+ARM_LAG = 0.12  # s: the lag of the arm's slow mechanical mode behind the quasi-static angle g(T)
 
 
 @runtime_checkable

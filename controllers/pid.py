@@ -59,8 +59,8 @@ class PID:
     def reset(self, seed: int | None = None) -> None:
         """Clear the integrator and the derivative filter."""
         self.integral = 0.0
-        self._last: float | None = None
-        self._rate = 0.0
+        self._last_angle: float | None = None
+        self._angle_rate = 0.0
 
     def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
         if "measured_angle" in info:
@@ -70,12 +70,12 @@ class PID:
         if not math.isfinite(theta):
             raise ValueError(f"measured angle must be finite (rad), got {theta!r}")
         error = read_reference(observation, info) - theta
-        if self._last is not None:
-            raw = (theta - self._last) / self.dt
+        if self._last_angle is not None:
+            raw = (theta - self._last_angle) / self.dt
             alpha = self.dt / (self.derivative_tau + self.dt)
-            self._rate += alpha * (raw - self._rate)
-        self._last = theta
-        v = self.kp * error + self.ki * self.integral - self.kd * self._rate
+            self._angle_rate += alpha * (raw - self._angle_rate)
+        self._last_angle = theta
+        v = self.kp * error + self.ki * self.integral - self.kd * self._angle_rate
         if not ((v >= self.v_max and error > 0) or (v <= 0.0 and error < 0)):
             self.integral += self.dt * error
         return voltage_action(min(max(v, 0.0), self.v_max))

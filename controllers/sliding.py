@@ -14,12 +14,12 @@ the law makes ṡ = −η sat(s/Φ):
 
 where u_hold(T̂) is the power that holds the estimated temperature (the convective loss, from
 :func:`sma_gym.statics.holding_voltage`) and g' the slope of the branch of the quasi-static loop
-(:mod:`controllers.model`), floored at ``min_slope`` (1°/°C, a third of the band's slope: a
+(:mod:`controllers.design_model`), floored at ``min_slope`` (1°/°C, a third of the band's slope: a
 smaller floor makes the gain so large where T̂ is off the band, as under model mismatch, that
 the voltage chatters). While the arm must rise, the wire is below the band and s is outside the
-boundary layer, the law heats at V_max (nothing moves there yet); it lets the wire cool at V = 0
-when the arm must fall. The branch follows the
-error with the same hysteresis as the state-feedback laws; the integral term (λ, small) takes
+boundary layer, the law heats at V_max (the reaching phase: nothing moves there yet); where the
+arm must fall the power clips at 0 V and the wire cools. The branch follows the error with the
+same hysteresis as the state-feedback laws (``SWITCH_BAND``); the integral term (λ, small) takes
 out the offset of a wrong loss model and stops while the output sits on a limit.
 """
 
@@ -31,8 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import BranchSelector, read_estimate, read_reference, unwrapped_params, voltage_action
-from controllers.model import branch_curve, heating_band_start
+from controllers.base import (
+    ARM_LAG,
+    SWITCH_BAND,
+    BranchSelector,
+    read_estimate,
+    read_reference,
+    unwrapped_params,
+    voltage_action,
+)
+from controllers.design_model import branch_curve, heating_band_start
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import holding_voltage
 
@@ -53,10 +61,10 @@ class SlidingMode:
         dt: float,
         eta: float = 0.25,
         boundary: float = 0.05,
-        lag: float = 0.12,
+        lag: float = ARM_LAG,
         lam: float = 0.5,
         min_slope: float = math.radians(1.0),
-        switch_band: float = math.radians(1.5),
+        switch_band: float = SWITCH_BAND,
         state_key: str = "estimate",
     ) -> None:
         for name, value in (("dt", dt), ("eta", eta), ("boundary", boundary), ("min_slope", min_slope)):
@@ -68,10 +76,10 @@ class SlidingMode:
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.eta, self.boundary, self.lag, self.lam = float(eta), float(boundary), float(lag), float(lam)
         self.min_slope = float(min_slope)
-        self._band_start = heating_band_start(params) - 3.0  # °C, less 3 °C for T̂'s lag
+        self._band_start_temperature = heating_band_start(params) - 3.0  # °C, less 3 °C for T̂'s lag
         self.selector = BranchSelector(switch_band)
         self.u_max = params.V_max**2
-        self._gain = params.heat_capacity * params.resistance  # V² per (°C/s)
+        self._power_per_heating_rate = params.heat_capacity * params.resistance  # V² per (°C/s)
         self.reset()
 
     @classmethod
@@ -81,10 +89,10 @@ class SlidingMode:
 
     def linear_gain(self, op) -> np.ndarray:
         """K (4,) of the law inside its boundary layer near the rest point ``op``
-        (a `controllers.model.OperatingPoint`): du = −K · [θ − θ*, ω, T − T*, z], z = ∫(θ − θ*) dt,
+        (a `controllers.design_model.OperatingPoint`): du = −K · [θ − θ*, ω, T − T*, z], z = ∫(θ − θ*) dt,
         u = V², for stability checks on the linearisation."""
         slope = max(branch_curve(self.params, op.branch).slope(op.temperature), self.min_slope)
-        c = self._gain / slope
+        c = self._power_per_heating_rate / slope
         dT = 1e-4
         hold = [holding_voltage(op.temperature + s * dT, self.params) ** 2 for s in (1.0, -1.0)]
         loss_slope = (hold[0] - hold[1]) / (2 * dT)
@@ -111,8 +119,8 @@ class SlidingMode:
         slope = max(branch_curve(self.params, self.selector.branch).slope(x[2]), self.min_slope)
         sat = min(max(s / self.boundary, -1.0), 1.0)
         wanted = ref_rate + self.lam * error + self.eta * sat  # d/dt(θ + lag ω), rad/s
-        u = holding_voltage(x[2], self.params) ** 2 + self._gain * wanted / slope
-        if self.selector.branch == "heating" and s > self.boundary and x[2] < self._band_start:
+        u = holding_voltage(x[2], self.params) ** 2 + self._power_per_heating_rate * wanted / slope
+        if self.selector.branch == "heating" and s > self.boundary and x[2] < self._band_start_temperature:
             u = self.u_max  # reaching, below the band: nothing moves yet, heat at full power
         if abs(error) < self.boundary and not ((u >= self.u_max and error > 0) or (u <= 0 and error < 0)):
             self.integral += self.dt * error

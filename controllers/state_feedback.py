@@ -1,9 +1,9 @@
 """Gain-scheduled state feedback with integral action: `LQR` (``dlqr``) and `PolePlacement` (``place``).
 
 Design (per branch, per scheduled reference angle θ*): the plant is linearised on its active
-transformation branch at the rest point of θ* (:mod:`controllers.model`), in the design state
+transformation branch at the rest point of θ* (:mod:`controllers.design_model`), in the design state
 ``[θ (rad), ω (rad/s), T (°C)]`` (σ eliminated: on a held branch it is an algebraic function
-of θ and T, see :func:`controllers.model.reduce_stress`) and the power ``u = V²`` (V²);
+of θ and T, see :func:`controllers.design_model.reduce_stress`) and the power ``u = V²`` (V²);
 python-control discretises it with a zero-order hold at the control period (``c2d``), an
 integrator of the angle error ``z_{k+1} = z_k + dt (θ_k − θ*)`` (rad·s) is appended, and the
 gain K (1×4) comes from ``dlqr(..., method='scipy')`` or ``place``. On line, with the estimate
@@ -41,8 +41,16 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import BranchSelector, read_estimate, read_reference, unwrapped_params, voltage_action
-from controllers.model import (
+from controllers.base import (
+    ARM_LAG,
+    SWITCH_BAND,
+    BranchSelector,
+    read_estimate,
+    read_reference,
+    unwrapped_params,
+    voltage_action,
+)
+from controllers.design_model import (
     BRANCHES,
     branch_curve,
     heating_band_start,
@@ -114,13 +122,13 @@ class StateFeedbackTuning:
     learnt only below this speed.
     """
 
-    switch_band: float = math.radians(1.5)
+    switch_band: float = SWITCH_BAND
     integral_band: float = 1.0
     approach_margin: float = math.radians(0.3)
     cooling_margin: float = math.radians(1.0)
     band_heating_rate: float = 5.0
     offset_tau: float | None = 0.3
-    lag: float = 0.12
+    lag: float = ARM_LAG
     offset_max_rate: float = math.radians(3.0)
 
     def __post_init__(self) -> None:
@@ -167,8 +175,8 @@ class ScheduledStateFeedback:
             raise ValueError(f"unknown tuning keyword(s) {unknown}; expected some of {sorted(known)}")
         self.tuning = dataclasses.replace(tuning, **overrides)
         # the heating band starts where the branch has made 5 % of its stroke, less 3 °C for T̂'s lag
-        self._band_start = heating_band_start(params) - 3.0
-        self._heat_gain = params.heat_capacity * params.resistance  # V² per (°C/s)
+        self._band_start_temperature = heating_band_start(params) - 3.0
+        self._power_per_heating_rate = params.heat_capacity * params.resistance  # V² per (°C/s)
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.selector = BranchSelector(self.tuning.switch_band)
         self.designs = tuple(designs)
@@ -207,7 +215,7 @@ class ScheduledStateFeedback:
         """Clear the integrator and restart on the heating branch (the arm starts cold)."""
         self.integral = 0.0
         self.selector.reset()
-        self._branch_start: float | None = None  # θ̂ (rad) when the present branch was chosen
+        self._branch_entry_angle: float | None = None  # θ̂ (rad) when the present branch was chosen
         self.offset = 0.0  # °C: the plant's branch minus the model's, learnt while it transforms
 
     def _learn_offset(self, x: np.ndarray) -> None:
@@ -219,15 +227,15 @@ class ScheduledStateFeedback:
         lie on the same branch curve; in the hysteresis gap the offset is held.
         """
         curve = branch_curve(self.params, self.branch)
-        if self._branch_start is None:
-            self._branch_start = x[0]
+        if self._branch_entry_angle is None:
+            self._branch_entry_angle = x[0]
         sign = 1.0 if self.branch == "heating" else -1.0
         # a branch entered from its own end (cold for heating, hot for cooling) is the major
         # loop, which the model holds exactly: nothing to learn there
         end = curve.theta[0] if self.branch == "heating" else curve.theta[-1]
-        if self.tuning.offset_tau is None or sign * (self._branch_start - end) < math.radians(1.0):
+        if self.tuning.offset_tau is None or sign * (self._branch_entry_angle - end) < math.radians(1.0):
             return
-        if sign * (x[0] - self._branch_start) < math.radians(0.5):
+        if sign * (x[0] - self._branch_entry_angle) < math.radians(0.5):
             return
         if not math.radians(0.3) < sign * x[1] < self.tuning.offset_max_rate:
             return  # at rest the arm may sit in the hysteresis gap; fast, T leads θ by more than the lag
@@ -247,7 +255,7 @@ class ScheduledStateFeedback:
         ref = read_reference(observation, info)
         error = ref - x[0]
         if self.selector.update(error):
-            self.integral, self.offset, self._branch_start = 0.0, 0.0, None
+            self.integral, self.offset, self._branch_entry_angle = 0.0, 0.0, None
         self._learn_offset(x)
         K = self.gain(ref, self.branch)
         # aim the proportional part short of θ_ref, on the side the arm comes from: an overshoot
@@ -258,10 +266,9 @@ class ScheduledStateFeedback:
         dx = np.array([x[0] - aim, x[1], x[2] - op.temperature - self.offset, self.integral])
         u = op.power - float(K @ dx)
         u_max = self.u_max
-        if x[2] > self._band_start:  # inside the band: cap the heating rate (see the module doc)
-            u_max = min(
-                u_max, holding_voltage(x[2], self.params) ** 2 + self._heat_gain * t.band_heating_rate
-            )
+        if x[2] > self._band_start_temperature:  # inside the band: cap the heating rate (see the module doc)
+            heating_power = self._power_per_heating_rate * t.band_heating_rate
+            u_max = min(u_max, holding_voltage(x[2], self.params) ** 2 + heating_power)
         saturated_high, saturated_low = u >= u_max, u <= 0.0
         if abs(error) < t.integral_band and not (
             (saturated_high and error > 0) or (saturated_low and error < 0)

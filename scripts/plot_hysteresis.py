@@ -15,8 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sma_gym.hysteresis import quasi_static_loop, stroke_crossings
 from sma_gym.plotting import save_figure
+from sma_gym.quasi_static import quasi_static_loop, stroke_crossings
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -7,6 +7,7 @@ Ashrafiuon 2002, Liang & Rogers 1990), [C] chosen for a 48 g arm on a 5 V supply
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sma_gym._coerce import FieldError, check_fields, coerce_dataclass
+from sma_gym.model_terms import SLOT, load_torque, plant_vector
 
 __all__ = ["ABSOLUTE_ZERO", "SMAArmParams", "as_params"]
 
@@ -173,45 +175,31 @@ class SMAArmParams:
         """Wire heat capacity m_w c_p (J/K)."""
         return self.wire_mass * self.c_p
 
+    def holding_stress(self, theta: float) -> float:
+        """Wire stress (Pa) that holds the arm still at θ (rad): the load torque over A r."""
+        return float(load_torque(theta, self.plant) / self.plant[SLOT.AREA_R])
+
     @property
     def sigma_cold(self) -> float:
         """Wire stress at the cold equilibrium θ = theta_cold, ω = 0 (Pa)."""
-        th = self.theta_cold
-        torque = self.m_load * self.g * self.r_load * math.cos(th) + self.k_s * (th - self.theta_s0)
-        return torque / (self.cross_section * self.r)
+        return self.holding_stress(self.theta_cold)
 
     def cold_state(self) -> np.ndarray:
         """Cold equilibrium `[θ, ω, T, σ, ξ]` = `[theta_cold, 0, T_amb, sigma_cold, 1]`."""
         return np.array([self.theta_cold, 0.0, self.T_amb, self.sigma_cold, 1.0])
 
-    def core_vector(self) -> np.ndarray:
-        """The float64 vector that the physics core reads (layout in `sma_gym.physics`)."""
-        return np.array(
-            [
-                1.0 / self.heat_capacity,
-                1.0 / self.resistance,
-                self.surface_area,
-                self.h0,
-                self.h2,
-                self.T_amb,
-                math.pi / (self.A_f - self.A_s0),
-                math.pi / (self.M_s - self.M_f),
-                self.A_s0,
-                self.M_f,
-                self.C_A,
-                self.C_M,
-                self.E,
-                self.Omega,
-                self.Theta,
-                self.r / self.l0,
-                1.0 / self.J,
-                self.b + self.c_s,
-                self.m_load * self.g * self.r_load,
-                self.k_s,
-                self.theta_s0,
-                self.cross_section * self.r,
-            ]
-        )
+    @functools.cached_property
+    def plant(self) -> np.ndarray:
+        """The plant vector, read-only and cached (`plant_vector` gives a writable copy)."""
+        vector = plant_vector(self)
+        vector.flags.writeable = False
+        return vector
+
+    def plant_vector(self) -> np.ndarray:
+        """The float64 plant vector the model reads, packed by name (`sma_gym.model_terms.PLANT_SLOTS`)."""
+        return self.plant.copy()
+
+    core_vector = plant_vector  # the name the env and the observers use
 
 
 def _require(ok: bool, fields: tuple[str, ...], rule: str, message: str) -> None:

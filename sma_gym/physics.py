@@ -1,11 +1,14 @@
-"""The physics core of the SMA arm (docs/model.md §2): pure functions of plain numbers.
+"""The plant integrator of the SMA arm and the batched kernels of the vector env (docs/model.md §2).
 
-Every function here is compiled by numba (``cache=True``) and reads the parameters from the
-float64 vector of :meth:`SMAArmParams.core_vector`, so the scalar env, the batched env and the
-statics helpers run one implementation. ``NUMBA_DISABLE_JIT=1`` runs the same code as Python.
+The equations are :mod:`sma_gym.model` (state layout ``STATE``, plant vector ``SLOT``, rates,
+Jacobian); this module integrates them: :func:`rk4_step` and :func:`advance` on one arm, then the
+vector env's kernels. Every function is compiled by numba (``cache=True``) and reads the
+parameters from the plant vector of :meth:`SMAArmParams.plant_vector`, so the scalar env and the
+batched env run one implementation. ``NUMBA_DISABLE_JIT=1`` runs the same
+code as Python.
 
-State ``x = [θ (rad), ω (rad/s), T (°C), σ (Pa), ξ (–)]``; the two Liang–Rogers memories
-``mem = [ξ_M, ξ_A]`` (fraction when the present heating / cooling began).
+The two Liang–Rogers ``memories`` are ``[ξ_M, ξ_A]`` (fraction when the present heating / cooling
+began).
 """
 
 from __future__ import annotations
@@ -15,143 +18,100 @@ import math
 import numba
 import numpy as np
 
+from sma_gym.model import (
+    COOLING,
+    HEATING,
+    N_PLANT,
+    NO_BRANCH,
+    SLOT,
+    STATE,
+    heat_rate,
+    rates,
+    rebase_memories,
+    select_branch,
+)
 from sma_gym.rewards import reward_value
 
-# Layout of SMAArmParams.core_vector().
-INV_HEAT_CAP, INV_R, SURFACE, H0, H2, T_AMB = 0, 1, 2, 3, 4, 5
-A_A, A_M, AS0, MF, C_A, C_M = 6, 7, 8, 9, 10, 11
-E_MOD, OMEGA, THETA_TH, R_OVER_L0 = 12, 13, 14, 15
-INV_J, DAMPING, GRAVITY_MOMENT, K_S, THETA_S0, AREA_R = 16, 17, 18, 19, 20, 21
-N_CORE = 22
+__all__ = [
+    "COOLING",
+    "HEATING",
+    "NO_BRANCH",
+    "N_CORE",
+    "advance",
+    "heat_rate",
+    "initial_memories",
+    "rates",
+    "rebase_memories",
+    "rk4_step",
+    "select_branch",
+    "step_batch",
+    "step_batch_serial",
+    "step_env",
+]
 
-NO_BRANCH, HEATING, COOLING = 0, 1, 2
+N_CORE = N_PLANT  # the plant vector's length under the vector env's name
+# The plant-vector slots under their flat names, as observers/core.py imports them (Ω is OMEGA there).
+INV_HEAT_CAP, INV_R, SURFACE, H0, H2, T_AMB = (SLOT.INV_HEAT_CAP, SLOT.INV_R, SLOT.SURFACE, SLOT.H0, SLOT.H2,
+                                               SLOT.T_AMB)  # fmt: skip
+E_MOD, OMEGA, THETA_TH, R_OVER_L0 = SLOT.E_MOD, SLOT.TRANSFORMATION, SLOT.THETA_TH, SLOT.R_OVER_L0
+INV_J, DAMPING, GRAVITY_MOMENT = SLOT.INV_J, SLOT.DAMPING, SLOT.GRAVITY_MOMENT
+K_S, THETA_S0, AREA_R = SLOT.K_S, SLOT.THETA_S0, SLOT.AREA_R
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
-# The helpers of `advance` are inlined into their callers at numba-IR level (≈ 15 % faster than
-# LLVM's own choices, the same arithmetic, so the same bits); each stays callable from Python.
 _jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @_jit_inline
-def heat_rate(T, V, p):
-    """Ṫ (°C/s) = [V²/R − h(T) A_s (T − T_amb)] / (m_w c_p), h = h0 + h2 T²."""
-    h = p[H0] + p[H2] * T * T
-    return (V * V * p[INV_R] - h * p[SURFACE] * (T - p[T_AMB])) * p[INV_HEAT_CAP]
-
-
-@_jit_inline
-def _clip_phase(phi):
-    return min(max(phi, 0.0), math.pi)
-
-
-@_jit_inline
-def phase_heating(T, sigma, p):
-    """φ_A = a_A (T − A_s° − σ/C_A), unclipped."""
-    return p[A_A] * (T - p[AS0] - sigma / p[C_A])
-
-
-@_jit_inline
-def phase_cooling(T, sigma, p):
-    """φ_M = a_M (T − M_f − σ/C_M), unclipped."""
-    return p[A_M] * (T - p[MF] - sigma / p[C_M])
-
-
-@_jit_inline
-def select_branch(x1, x2, x3, x4, V, p):
-    """The transformation branch at a state: HEATING, COOLING or NO_BRANCH (docs/model.md §2)."""
-    T_dot = heat_rate(x2, V, p)
-    sigma0_dot = -p[E_MOD] * p[R_OVER_L0] * x1 + p[THETA_TH] * T_dot
-    phi_a = phase_heating(x2, x3, p)
-    if 0.0 < phi_a < math.pi and T_dot - sigma0_dot / p[C_A] > 0.0 and x4 > 0.0:
-        return HEATING
-    phi_m = phase_cooling(x2, x3, p)
-    if 0.0 < phi_m < math.pi and T_dot - sigma0_dot / p[C_M] < 0.0 and x4 < 1.0:
-        return COOLING
-    return NO_BRANCH
-
-
-@_jit_inline
-def rates(x0, x1, x2, x3, V, branch, memory, p):
-    """Time derivatives (θ̇, ω̇, Ṫ, σ̇, ξ̇) on a held branch with a held memory.
-
-    ``memory`` is ξ_M on the heating branch and ξ_A on the cooling branch. The branch stays
-    active only while the effective temperature T − σ/C moves in its own direction.
-    """
-    T_dot = heat_rate(x2, V, p)
-    sigma0_dot = -p[E_MOD] * p[R_OVER_L0] * x1 + p[THETA_TH] * T_dot
-    xi_T = 0.0
-    xi_sigma = 0.0
-    if branch == HEATING:
-        if T_dot - sigma0_dot / p[C_A] > 0.0:
-            phi = _clip_phase(phase_heating(x2, x3, p))
-            xi_T = -0.5 * memory * p[A_A] * math.sin(phi)
-            xi_sigma = -xi_T / p[C_A]
-    elif branch == COOLING and T_dot - sigma0_dot / p[C_M] < 0.0:
-        phi = _clip_phase(phase_cooling(x2, x3, p))
-        xi_T = -0.5 * (1.0 - memory) * p[A_M] * math.sin(phi)
-        xi_sigma = -xi_T / p[C_M]
-    omega = p[OMEGA]
-    sigma_dot = (sigma0_dot + omega * xi_T * T_dot) / (1.0 - omega * xi_sigma)
-    xi_dot = xi_T * T_dot + xi_sigma * sigma_dot
-    torque = (
-        p[AREA_R] * max(x3, 0.0)
-        - p[DAMPING] * x1
-        - p[GRAVITY_MOMENT] * math.cos(x0)
-        - p[K_S] * (x0 - p[THETA_S0])
-    )
-    return x1, torque * p[INV_J], T_dot, sigma_dot, xi_dot
-
-
-@_jit_inline
-def rebase_memories(T, sigma, xi, p):
-    """(ξ_M, ξ_A) that put both cosine curves through the present point, φ clipped to [0, π]."""
-    den_a = 0.5 * (math.cos(_clip_phase(phase_heating(T, sigma, p))) + 1.0)
-    xi_m = 1.0 if den_a < 1e-12 else min(xi / den_a, 1.0)
-    c = math.cos(_clip_phase(phase_cooling(T, sigma, p)))
-    xi_a = 0.0 if 1.0 - c < 1e-12 else min(max((2.0 * xi - (1.0 + c)) / (1.0 - c), 0.0), xi)
-    return xi_m, xi_a
-
-
-@_jit_inline
-def rk4_step(x, mem, V, h, p):
-    """One RK4 step of length h (s), in place on ``x`` (5,) and ``mem`` (2,).
+def rk4_step(x, memories, V, h, p):
+    """One RK4 step of length h (s), in place on the state ``x`` (5,) and ``memories`` (2,).
 
     Branch and memory are held over the step; afterwards ξ is clipped to [0, 1] (with σ moved
     by Ω Δξ so that σ stays consistent with the integral form of the constitutive law) and both
     memories are re-based.
     """
-    x0, x1, x2, x3, x4 = x[0], x[1], x[2], x[3], x[4]
-    branch = select_branch(x1, x2, x3, x4, V, p)
-    m = mem[0] if branch == HEATING else mem[1]
-    a0, a1, a2, a3, a4 = rates(x0, x1, x2, x3, V, branch, m, p)
+    theta, omega, temperature, stress, xi = (
+        x[STATE.THETA], x[STATE.OMEGA], x[STATE.TEMPERATURE], x[STATE.STRESS], x[STATE.MARTENSITE],
+    )  # fmt: skip
+    branch = select_branch(omega, temperature, stress, xi, V, p)
+    m = memories[0] if branch == HEATING else memories[1]
+    a0, a1, a2, a3, a4 = rates(theta, omega, temperature, stress, V, branch, m, p)
     hh = 0.5 * h
-    b0, b1, b2, b3, b4 = rates(x0 + hh * a0, x1 + hh * a1, x2 + hh * a2, x3 + hh * a3, V, branch, m, p)
-    c0, c1, c2, c3, c4 = rates(x0 + hh * b0, x1 + hh * b1, x2 + hh * b2, x3 + hh * b3, V, branch, m, p)
-    d0, d1, d2, d3, d4 = rates(x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, V, branch, m, p)
+    b0, b1, b2, b3, b4 = rates(
+        theta + hh * a0, omega + hh * a1, temperature + hh * a2, stress + hh * a3, V, branch, m, p
+    )
+    c0, c1, c2, c3, c4 = rates(
+        theta + hh * b0, omega + hh * b1, temperature + hh * b2, stress + hh * b3, V, branch, m, p
+    )
+    d0, d1, d2, d3, d4 = rates(
+        theta + h * c0, omega + h * c1, temperature + h * c2, stress + h * c3, V, branch, m, p
+    )
     s = h / 6.0
-    x0 += s * (a0 + 2.0 * (b0 + c0) + d0)
-    x1 += s * (a1 + 2.0 * (b1 + c1) + d1)
-    x2 += s * (a2 + 2.0 * (b2 + c2) + d2)
-    x3 += s * (a3 + 2.0 * (b3 + c3) + d3)
-    xi = x4 + s * (a4 + 2.0 * (b4 + c4) + d4)
-    xi_clipped = min(max(xi, 0.0), 1.0)
-    x3 += p[OMEGA] * (xi_clipped - xi)
-    x[0], x[1], x[2], x[3], x[4] = x0, x1, x2, x3, xi_clipped
-    mem[0], mem[1] = rebase_memories(x2, x3, xi_clipped, p)
+    theta += s * (a0 + 2.0 * (b0 + c0) + d0)
+    omega += s * (a1 + 2.0 * (b1 + c1) + d1)
+    temperature += s * (a2 + 2.0 * (b2 + c2) + d2)
+    stress += s * (a3 + 2.0 * (b3 + c3) + d3)
+    xi_new = xi + s * (a4 + 2.0 * (b4 + c4) + d4)
+    xi_clipped = min(max(xi_new, 0.0), 1.0)
+    stress += p[SLOT.TRANSFORMATION] * (xi_clipped - xi_new)
+    x[STATE.THETA], x[STATE.OMEGA], x[STATE.TEMPERATURE], x[STATE.STRESS] = theta, omega, temperature, stress
+    x[STATE.MARTENSITE] = xi_clipped
+    memories[0], memories[1] = rebase_memories(temperature, stress, xi_clipped, p)
 
 
 @_jit
-def advance(x, mem, V, n_sub, h, p):
+def advance(x, memories, V, n_sub, h, p):
     """``n_sub`` RK4 steps of length h at constant voltage V; returns the mean ξ̇ (1/s)."""
-    xi_start = x[4]
+    xi_start = x[STATE.MARTENSITE]
     for _ in range(n_sub):
-        rk4_step(x, mem, V, h, p)
-    return (x[4] - xi_start) / (n_sub * h)
+        rk4_step(x, memories, V, h, p)
+    return (x[STATE.MARTENSITE] - xi_start) / (n_sub * h)
 
 
 def initial_memories(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The memories [ξ_M, ξ_A] of a state that starts at rest on both curves."""
-    return np.array(rebase_memories(float(x[2]), float(x[3]), float(x[4]), p))
+    return np.array(
+        rebase_memories(float(x[STATE.TEMPERATURE]), float(x[STATE.STRESS]), float(x[STATE.MARTENSITE]), p)
+    )
 
 
 # Batched kernels of the vector env -------------------------------------------------------------

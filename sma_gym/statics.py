@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from sma_gym._coerce import FieldError
+from sma_gym.model_terms import convective_loss, heat_rate_dT, joule_heating
 from sma_gym.params import ABSOLUTE_ZERO, SMAArmParams
 
 __all__ = [
@@ -49,13 +50,14 @@ STATE_SIGMA_TOL = 1e3  # Pa: how far a start state's σ may sit off the constitu
 
 
 def steady_temperature(voltage: float, params: SMAArmParams) -> float:
-    """T_ss (°C) solving (h0 + h2 T²) A_s (T − T_amb) = V²/R."""
+    """T_ss (°C) where the convective loss h(T) A_s (T − T_amb) equals the Joule heating V²/R."""
     from scipy.optimize import brentq
 
-    power = voltage * voltage / params.resistance
+    plant = params.plant
+    power = joule_heating(voltage, plant)
 
     def balance(T: float) -> float:
-        return (params.h0 + params.h2 * T * T) * params.surface_area * (T - params.T_amb) - power
+        return convective_loss(T, plant) - power
 
     if power == 0.0:
         return params.T_amb
@@ -72,18 +74,14 @@ def steady_temperature(voltage: float, params: SMAArmParams) -> float:
     return brentq(balance, params.T_amb, hi, xtol=1e-10)
 
 
+def supply_voltage(power: float, params: SMAArmParams) -> float:
+    """The voltage √(P R) (V) whose Joule heating is ``power`` (W); 0 for P ≤ 0."""
+    return math.sqrt(max(power, 0.0) * params.resistance)
+
+
 def holding_voltage(temperature: float, params: SMAArmParams) -> float:
     """Voltage (V) whose steady temperature is ``temperature`` (°C); 0 at or below T_amb."""
-    dT = max(temperature - params.T_amb, 0.0)
-    h = params.h0 + params.h2 * temperature * temperature
-    return math.sqrt(h * params.surface_area * dT * params.resistance)
-
-
-def _torque_stress(theta: float, params: SMAArmParams) -> float:
-    """Wire stress (Pa) that holds the arm still at θ."""
-    torque = params.m_load * params.g * params.r_load * math.cos(theta)
-    torque += params.k_s * (theta - params.theta_s0)
-    return torque / (params.cross_section * params.r)
+    return supply_voltage(convective_loss(temperature, params.plant), params)
 
 
 def constitutive_stress(theta: float, xi: float, temperature: float, params: SMAArmParams) -> float:
@@ -107,7 +105,7 @@ def equilibrium_angle(xi: float, temperature: float, params: SMAArmParams) -> fl
     from scipy.optimize import brentq
 
     def residual(theta: float) -> float:
-        return constitutive_stress(theta, xi, temperature, params) - _torque_stress(theta, params)
+        return constitutive_stress(theta, xi, temperature, params) - params.holding_stress(theta)
 
     ar = params.cross_section * params.r
     slope = params.E * params.r / params.l0 + params.k_s / ar
@@ -127,14 +125,14 @@ def equilibrium_angle(xi: float, temperature: float, params: SMAArmParams) -> fl
 
 def equilibrium_stress(xi: float, temperature: float, params: SMAArmParams) -> float:
     """Wire stress (Pa) at the equilibrium of :func:`equilibrium_angle`."""
-    return _torque_stress(equilibrium_angle(xi, temperature, params), params)
+    return params.holding_stress(equilibrium_angle(xi, temperature, params))
 
 
 def hot_angle(params: SMAArmParams) -> float:
     """Angle (rad) of the fully austenitic arm (ξ = 0) just past A_f at its stress."""
     theta = equilibrium_angle(0.0, params.A_f, params)
     for _ in range(3):  # A_f shifted by the hot stress, a quickly converging fixed point
-        t_finish = params.A_f + _torque_stress(theta, params) / params.C_A
+        t_finish = params.A_f + params.holding_stress(theta) / params.C_A
         theta = equilibrium_angle(0.0, t_finish, params)
     return theta
 
@@ -172,10 +170,8 @@ def _rate_limit(sim_dt: float) -> float:
 
 
 def _thermal_rate(params: SMAArmParams, temperature: float) -> float:
-    """|∂Ṫ/∂T| (1/s) at T (°C): A_s [h0 + 3 h2 T² − 2 h2 T T_amb] / (m_w c_p)."""
-    T = temperature
-    slope = params.h0 + 3.0 * params.h2 * T * T - 2.0 * params.h2 * T * params.T_amb
-    return abs(slope) * params.surface_area / params.heat_capacity
+    """|∂Ṫ/∂T| (1/s) at T (°C): A_s [h(T) + 2 h2 T (T − T_amb)] / (m_w c_p)."""
+    return abs(float(heat_rate_dT(temperature, params.plant)))
 
 
 def _check_thermal(params: SMAArmParams, sim_dt: float, t_low: float, t_high: float) -> None:
@@ -186,7 +182,7 @@ def _check_thermal(params: SMAArmParams, sim_dt: float, t_low: float, t_high: fl
     rate, limit = _thermal_rate(params, worst), _rate_limit(sim_dt)
     if not rate <= limit:
         raise FieldError(
-            f"the thermal mode |dTdot/dT| = A_s (h0 + 3 h2 T^2 - 2 h2 T T_amb)/(m_w c_p) = {rate:.4g} 1/s at "
+            f"the thermal mode |dTdot/dT| = A_s (h(T) + 2 h2 T (T - T_amb))/(m_w c_p) = {rate:.4g} 1/s at "
             f"T = {worst:.4g} °C (h0={params.h0}, h2={params.h2}, c_p={params.c_p}, rho={params.rho}, "
             f"d={params.d}) exceeds {limit:.4g} 1/s = {RK4_REAL_LIMIT}/({RK4_SAFETY:g} sim_dt), the RK4 "
             f"stability bound at sim_dt={sim_dt} s: reduce sim_dt or change those parameters",

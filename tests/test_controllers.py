@@ -10,10 +10,11 @@ import pytest
 
 import controllers
 from controllers.base import read_estimate
-from controllers.model import branch_curve, linearise, operating_point, reduce_stress
+from controllers.design_model import branch_curve, linearise, operating_point, reduce_stress
 from controllers.state_feedback import DEFAULT_POLES, DEFAULT_Q, DEFAULT_R
 from sma_gym.env import SMAArmEnv
 from sma_gym.params import SMAArmParams
+from sma_gym.tasks import Reference
 
 
 @pytest.fixture(scope="module")
@@ -37,14 +38,32 @@ def test_protocol(env, lqr, pole_placement):
 
 
 @pytest.mark.parametrize("name", ["lqr", "pole_placement"])
-def test_closed_loop_on_linearisation_is_stable(name, request):
+def test_closed_loop_on_linearisation_is_stable_with_unit_dc_gain(name, request):
+    """On every scheduled linearisation the closed loop decays (a simulated free response, not its
+    eigenvalues) and, with integral action, holds θ at a constant reference exactly: DC gain 1."""
     c = request.getfixturevalue(name)
-    assert len(c.designs) == 18
+    for branch in ("heating", "cooling"):
+        assert sum(d.branch == branch for d in c.designs) >= 2
+    dt = c.dt
     for d in c.designs:
-        assert np.abs(d.eigenvalues).max() < 1.0, (d.branch, d.theta)
-        assert np.allclose(
-            np.sort_complex(np.linalg.eigvals(d.Phi - d.Gamma @ d.K)), np.sort_complex(d.eigenvalues)
-        )
+        closed = d.Phi - d.Gamma @ d.K
+        x = np.array([math.radians(1.0), 0.0, 1.0, 0.0])
+        peak = np.abs(x).max()
+        for _ in range(round(20.0 / dt)):  # 20 s of the linear closed loop
+            x = closed @ x
+        assert np.abs(x).max() < 1e-2 * peak, (d.branch, d.theta)
+        # a reference r enters the integrator as z_{k+1} = z_k + dt (θ_k − r)
+        ref_input = np.array([0.0, 0.0, 0.0, -dt])
+        steady = np.linalg.solve(np.eye(4) - closed, ref_input * math.radians(1.0))
+        assert steady[0] == pytest.approx(math.radians(1.0), rel=1e-9), (d.branch, d.theta)
+        assert steady[1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_lqr_slowest_mode_is_the_documented_integral_mode(lqr):
+    """docs/controllers.md: LQR's slowest closed-loop |z| = 0.994 at dt = 0.01 s (≈ 0.6 1/s)."""
+    slowest = max(np.abs(np.linalg.eigvals(d.Phi - d.Gamma @ d.K)).max() for d in lqr.designs)
+    assert slowest == pytest.approx(0.994, abs=1.5e-3)
+    assert -math.log(slowest) / lqr.dt == pytest.approx(0.6, abs=0.15)
 
 
 def test_pid_and_sliding_mode_closed_loops_on_linearisation_are_stable(env, lqr):
@@ -75,21 +94,20 @@ def test_sliding_mode_linear_gain_matches_its_law(env):
     assert (power(dT=1e-3) - power(dT=-1e-3)) / 2e-3 == pytest.approx(-K[2], rel=0.05, abs=1e-3)
 
 
-def test_gains_match_python_control(lqr, pole_placement):
-    import control
+def test_gains_solve_the_riccati_equation_and_place_the_poles(lqr, pole_placement):
     from scipy.linalg import solve_discrete_are
 
     Q, R = np.diag(DEFAULT_Q), np.array([[DEFAULT_R]])
     for d in lqr.designs[::4]:
-        K, _, _ = control.dlqr(d.Phi, d.Gamma, Q, R, method="scipy")
-        np.testing.assert_allclose(d.K, K, rtol=1e-9)
-        # and independently of python-control: K = (R + Γᵀ S Γ)⁻¹ Γᵀ S Φ with S from the DARE
+        # independently of python-control: K = (R + Γᵀ S Γ)⁻¹ Γᵀ S Φ with S from the DARE
         S = solve_discrete_are(d.Phi, d.Gamma, Q, R)
         G = d.Gamma
         np.testing.assert_allclose(d.K, np.linalg.solve(R + G.T @ S @ G, G.T @ S @ d.Phi), rtol=1e-6)
+    # the requested continuous poles, mapped by z = exp(s·dt), are the closed loop's eigenvalues
     z = np.sort_complex(np.exp(np.array(DEFAULT_POLES) * 0.01))
     for d in pole_placement.designs:
-        np.testing.assert_allclose(np.sort_complex(d.eigenvalues), z, rtol=1e-6, atol=1e-9)
+        eig = np.linalg.eigvals(d.Phi - d.Gamma @ d.K)
+        np.testing.assert_allclose(np.sort_complex(eig), z, rtol=1e-6, atol=1e-9)
 
 
 def test_reduced_linearisation_is_controllable_and_matches_the_plant():
@@ -201,3 +219,90 @@ def test_bad_arguments(env):
         read_estimate({"state": np.zeros(5)}, "estimate")
     with pytest.raises(ValueError, match="branch must be"):
         operating_point(SMAArmParams(), 0.0, "sideways")
+
+
+def _track(controller, reference, seconds: float):
+    """Run ``controller`` on the true state of `SMAArmEnv` from the cold start; (t (s), θ (rad),
+    T (°C), V (V), branch per step)."""
+    env = SMAArmEnv(task="hold", episode_seconds=seconds, terminate_on_over_temperature=False)
+    obs, info = env.reset(seed=0, options={"reference": reference})
+    controller.reset()
+    theta, temp, volts, branch = [], [], [], []
+    for _ in range(env.max_steps):
+        action = controller.act(obs, info)
+        obs, _, _, _, info = env.step(action)
+        theta.append(info["state"][0])
+        temp.append(info["state"][2])
+        volts.append(float(action[0]))
+        branch.append(controller.selector.branch)
+    t = np.arange(1, env.max_steps + 1) * env.dt
+    return t, np.array(theta), np.array(temp), np.array(volts), branch
+
+
+def _up_then_down():
+    """20° above the cold angle for 10 s, then 6° back down: the cooling branch is entered from
+    inside the hysteresis loop (a minor loop), where the major loop's T* is a few °C off."""
+    cold = SMAArmParams().theta_cold
+    return Reference(np.array([0.0, 10.0]), cold + np.radians([20.0, 14.0]))
+
+
+def _full_state(design):
+    """The same scheduled design, fed the true plant state."""
+    return type(design)(design.params, design.designs, design.dt, state_key="state")
+
+
+@pytest.mark.parametrize("name", ["lqr", "pole_placement"])
+def test_state_feedback_settles_a_down_step_into_a_minor_loop(name, request):
+    """The learnt branch offset and the switch to the cooling branch: without either the arm
+    stays 1.9–3.3° off the lower reference after 20 s (measured)."""
+    controller = _full_state(request.getfixturevalue(name))
+    ref = _up_then_down()
+    t, theta, _, _, branch = _track(controller, ref, 30.0)
+    err = np.degrees(theta - ref(t))
+    down = t > 10.0
+    assert branch[-1] == "cooling"
+    assert np.abs(err[t > 28.0]).mean() < 0.3  # settled on the lower level
+    assert err[down].min() > -0.5  # no undershoot that the cold wire could not take back
+
+
+def test_state_feedback_learns_the_minor_loop_offset(lqr):
+    """On that down-step the learnt offset is a few °C (the major loop misplaces the minor loop)
+    and only there: on the major loop, entered from the cold end, nothing is learnt."""
+    controller = _full_state(lqr)
+    ref = _up_then_down()
+    _track(controller, Reference.constant(float(ref(0.0))), 10.0)
+    assert controller.branch == "heating" and controller.offset == 0.0
+    _track(controller, ref, 30.0)
+    assert controller.branch == "cooling"
+    assert 1.0 < controller.offset < 6.0
+
+
+@pytest.mark.parametrize("make", ["lqr", "pole_placement", "sliding"])
+def test_branch_switches_only_past_the_documented_band(env, make, request):
+    """docs/controllers.md: the law switches branch when the error passes 1.5°, not before."""
+    c = controllers.SlidingMode.from_env(env) if make == "sliding" else request.getfixturevalue(make)
+    est = np.array([0.3, 0.0, 70.0, 150e6, 0.0])
+
+    def branch_after(error_deg: float) -> str:
+        c.act(np.zeros(6), {"estimate": est, "reference": 0.3 + math.radians(error_deg)})
+        return c.selector.branch
+
+    c.reset()
+    assert branch_after(-1.4) == "heating"  # an overshoot inside the band is held
+    assert branch_after(-1.6) == "cooling"
+    assert branch_after(1.4) == "cooling"
+    assert branch_after(1.6) == "heating"
+    c.reset()
+
+
+def test_sliding_mode_reaches_at_full_power_below_the_band(env):
+    """Far below the reference and below the transformation band the wire heats at V_max (nothing
+    moves there yet), so a 20° step from cold is within 0.5° in 2.2 s (3.4 s without, measured)."""
+    smc = controllers.SlidingMode.from_env(env, state_key="state")
+    p = env.params
+    ref = p.theta_cold + math.radians(20.0)
+    t, theta, temp, volts, _ = _track(smc, Reference.constant(ref), 4.0)
+    cold_wire = temp < 50.0  # the band starts at ≈ 60 °C on heating
+    assert cold_wire[:20].all() and np.all(volts[cold_wire] == pytest.approx(p.V_max))
+    inside = np.abs(np.degrees(theta - ref)) < 0.5
+    assert inside.any() and t[np.argmax(inside)] <= 2.5

@@ -84,12 +84,12 @@ def test_validation_errors_carry_fields_and_a_rule():
 def test_with_t_amb_just_below_m_f_cooling_still_ends_at_the_cold_state():
     """T_amb < M_f is why the cold start (ξ = 1) is where the plant returns after a full stroke."""
     p = SMAArmParams(T_amb=41.5)
-    core = p.core_vector()
+    plant = p.plant_vector()
     x = p.cold_state()
-    mem = physics.initial_memories(x, core)
-    physics.advance(x, mem, 5.0, 3000, 1e-3, core)
+    memories = physics.initial_memories(x, plant)
+    physics.advance(x, memories, 5.0, 3000, 1e-3, plant)
     assert x[4] < 0.01
-    physics.advance(x, mem, 0.0, 400_000, 1e-3, core)
+    physics.advance(x, memories, 0.0, 400_000, 1e-3, plant)
     assert x[4] > 1.0 - 1e-6 and x[0] == pytest.approx(p.theta_cold, abs=1e-3)
 
 
@@ -121,10 +121,10 @@ def test_a_smaller_sim_dt_integrates_what_1_ms_cannot():
 
 
 def _final_state(params, h, seconds=1.0, volts=5.0):
-    core = params.core_vector()
+    plant = params.plant_vector()
     x = params.cold_state()
-    mem = physics.initial_memories(x, core)
-    physics.advance(x, mem, volts, round(seconds / h), h, core)
+    memories = physics.initial_memories(x, plant)
+    physics.advance(x, memories, volts, round(seconds / h), h, plant)
     return x
 
 
@@ -182,7 +182,7 @@ def test_equilibrium_bracket_holds_a_hot_angle_past_vertical():
     hot = statics.hot_angle(p)
     assert hot > math.pi / 2
     theta = statics.equilibrium_angle(0.0, 100.0, p)
-    residual = statics.constitutive_stress(theta, 0.0, 100.0, p) - statics._torque_stress(theta, p)
+    residual = statics.constitutive_stress(theta, 0.0, 100.0, p) - p.holding_stress(theta)
     assert abs(residual) < 1e-2  # Pa
     assert statics.reachable_range(p, 0.05)[1] == pytest.approx(hot - 0.05)
 

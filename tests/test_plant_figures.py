@@ -4,24 +4,24 @@ import numpy as np
 import pytest
 
 from sma_gym import physics, statics
-from sma_gym.hysteresis import quasi_static_loop, stroke_crossings
 from sma_gym.params import SMAArmParams
+from sma_gym.quasi_static import quasi_static_loop, stroke_crossings
 
 P = SMAArmParams()
-CORE = P.core_vector()
+PLANT = P.plant_vector()
 
 STEADY = {0.5: 43.4, 0.8: 67.1, 1.0: 84.4, 1.2: 101.6, 1.5: 126.1, 2.0: 163.3, 3.0: 227.4, 5.0: 333.0}
 
 
 def simulate(voltages, x=None, dt=0.01, sim_dt=1e-3, params=P):
     """Run the plant over a sequence of per-control-step voltages; return states and ξ̇ rates."""
-    core = params.core_vector()
+    plant = params.plant_vector()
     x = params.cold_state() if x is None else np.array(x, dtype=float)
-    mem = physics.initial_memories(x, core)
+    memories = physics.initial_memories(x, plant)
     n_sub = round(dt / sim_dt)
     states, rates = [], []
     for v in voltages:
-        rates.append(physics.advance(x, mem, float(v), n_sub, dt / n_sub, core))
+        rates.append(physics.advance(x, memories, float(v), n_sub, dt / n_sub, plant))
         states.append(x.copy())
     return np.array(states), np.array(rates)
 
@@ -31,8 +31,8 @@ def test_steady_temperature_table(voltage):
     assert statics.steady_temperature(voltage, P) == pytest.approx(STEADY[voltage], abs=1.0)
     # the simulated plant settles there too (30 thermal time constants of ≈ 34 s at most)
     x = P.cold_state()
-    mem = physics.initial_memories(x, CORE)
-    physics.advance(x, mem, voltage, 1_000_000, 1e-3, CORE)
+    memories = physics.initial_memories(x, PLANT)
+    physics.advance(x, memories, voltage, 1_000_000, 1e-3, PLANT)
     assert x[2] == pytest.approx(STEADY[voltage], abs=1.0)
 
 
@@ -102,7 +102,7 @@ def test_converges_as_sim_dt_shrinks():
 
 def test_mechanical_mode_frequency_and_damping():
     def f(x):
-        return np.array(physics.rates(x[0], x[1], P.T_amb, x[2], 0.0, physics.NO_BRANCH, 0.0, CORE))[
+        return np.array(physics.rates(x[0], x[1], P.T_amb, x[2], 0.0, physics.NO_BRANCH, 0.0, PLANT))[
             [0, 1, 3]
         ]
 

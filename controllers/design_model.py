@@ -1,10 +1,11 @@
 """Design models of the classic controllers: operating points and linearisations of the plant.
 
 Everything comes from the plant's own code: operating points from the quasi-static loop of
-:mod:`sma_gym.hysteresis` (driven through the physics core), holding voltages from
-:mod:`sma_gym.statics`, and the linearisation from finite differences of
-:func:`sma_gym.physics.rates` with the transformation branch held active. The phase fraction ξ
-is algebraic on a held branch (it follows T and σ), so the design state is
+:mod:`sma_gym.quasi_static` (driven through the plant model), holding voltages from
+:mod:`sma_gym.statics`, and the linearisation from central differences of the model's
+:func:`sma_gym.model.rates` with the transformation branch held active (it agrees with the
+analytic :func:`sma_gym.model.jacobian` to 1e-8 relative; the controllers' gains are designed on it).
+The phase fraction ξ is algebraic on a held branch (it follows T and σ), so the design state is
 ``x = [θ (rad), ω (rad/s), T (°C), σ (Pa)]`` and the input is the electrical power variable
 ``u = V²`` (V²), in which the plant is affine.
 """
@@ -17,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_gym import physics
-from sma_gym.hysteresis import quasi_static_loop
+from sma_gym import model
+from sma_gym.model import MARTENSITE, OMEGA, STRESS, TEMPERATURE, THETA
 from sma_gym.params import SMAArmParams
+from sma_gym.quasi_static import quasi_static_loop
 from sma_gym.statics import holding_voltage
 
 __all__ = [
@@ -34,7 +36,7 @@ __all__ = [
 
 BRANCHES = ("heating", "cooling")
 LOOP_RATE = 0.2  # °C/s: the quasi-static ramp of the design loop (0.1 gives the same curves to 0.1 °C)
-_BRANCH_CODE = {"heating": physics.HEATING, "cooling": physics.COOLING}
+_BRANCH_CODE = {"heating": model.HEATING, "cooling": model.COOLING}
 
 
 def check_branch(branch: str) -> str:
@@ -141,16 +143,18 @@ def operating_point(params: SMAArmParams, theta: float, branch: str) -> Operatin
     curve = branch_curve(params, check_branch(branch))
     temperature, sigma, xi = curve.at(theta)
     theta_c = min(max(theta, curve.theta[0]), curve.theta[-1])
-    xi_m, xi_a = physics.rebase_memories(temperature, sigma, xi, params.core_vector())
+    xi_m, xi_a = model.rebase_memories(temperature, sigma, xi, params.plant_vector())
     memory = xi_m if branch == "heating" else xi_a
     power = holding_voltage(temperature, params) ** 2
     return OperatingPoint(theta_c, temperature, sigma, xi, power, branch, float(memory))
 
 
-def _rates(x: np.ndarray, u: float, op: OperatingPoint, core: np.ndarray) -> np.ndarray:
+def _rates(x: np.ndarray, u: float, op: OperatingPoint, plant: np.ndarray) -> np.ndarray:
+    """(θ̇, ω̇, Ṫ, σ̇) of the model at the design state x and power u = V², on op's branch."""
     v = math.sqrt(max(u, 0.0))
-    r = physics.rates(x[0], x[1], x[2], x[3], v, _BRANCH_CODE[op.branch], op.memory, core)
-    return np.array(r[:4])
+    branch = _BRANCH_CODE[op.branch]
+    r = model.rates(x[THETA], x[OMEGA], x[TEMPERATURE], x[STRESS], v, branch, op.memory, plant)
+    return np.array(r[:MARTENSITE])
 
 
 def linearise(
@@ -164,7 +168,7 @@ def linearise(
     more, cooling: less), which keeps the direction test's sign under the small central
     differences (steps ``rel_step`` of each variable's scale).
     """
-    core = params.core_vector()
+    plant = params.plant_vector()
     sign = 1.0 if op.branch == "heating" else -1.0
     u0 = op.power * (1.0 + sign * 5e-3) if op.power > 0 else 0.0
     x0 = op.state
@@ -173,9 +177,9 @@ def linearise(
     for j in range(4):
         dx = np.zeros(4)
         dx[j] = scale[j]
-        A[:, j] = (_rates(x0 + dx, u0, op, core) - _rates(x0 - dx, u0, op, core)) / (2.0 * scale[j])
+        A[:, j] = (_rates(x0 + dx, u0, op, plant) - _rates(x0 - dx, u0, op, plant)) / (2.0 * scale[j])
     du = max(op.power, 1e-3) * rel_step
-    B = ((_rates(x0, u0 + du, op, core) - _rates(x0, u0 - du, op, core)) / (2.0 * du)).reshape(4, 1)
+    B = ((_rates(x0, u0 + du, op, plant) - _rates(x0, u0 - du, op, plant)) / (2.0 * du)).reshape(4, 1)
     if not (np.isfinite(A).all() and np.isfinite(B).all()):
         raise ValueError(f"linearisation at {op} is not finite")
     return A, B

@@ -1,8 +1,8 @@
-"""The quasi-static hysteresis loop of the plant (docs/model.md §5), driven through the real plant.
+"""The quasi-static loop of the plant (docs/model.md §5): its hysteresis, driven through the real plant.
 
 The wire temperature is made to follow a slow triangular ramp by choosing the voltage from the
 heat balance (feed-forward of the ramp rate plus a stiff proportional correction), so the loop
-comes from the same physics core as the environment, not from the algebraic curves.
+comes from the same plant model as the environment, not from the algebraic curves.
 """
 
 from __future__ import annotations
@@ -13,7 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sma_gym import physics
+from sma_gym.model_terms import MARTENSITE, STRESS, TEMPERATURE, THETA, convective_loss
 from sma_gym.params import SMAArmParams
+from sma_gym.statics import supply_voltage
 
 __all__ = ["QuasiStaticLoop", "quasi_static_loop", "stroke_crossings"]
 
@@ -30,8 +32,8 @@ class QuasiStaticLoop:
 
 
 def _voltage_for(T: float, T_dot: float, p: SMAArmParams) -> float:
-    power = p.heat_capacity * T_dot + (p.h0 + p.h2 * T * T) * p.surface_area * (T - p.T_amb)
-    return min(math.sqrt(max(power, 0.0) * p.resistance), p.V_max)
+    """The supply voltage (V) that moves the wire at T (°C) at the rate T_dot (°C/s), capped at V_max."""
+    return min(supply_voltage(p.heat_capacity * T_dot + convective_loss(T, p.plant), p), p.V_max)
 
 
 def quasi_static_loop(
@@ -49,9 +51,9 @@ def quasi_static_loop(
     cooling ramp turns up again at T_bottom to T_top (a second heating branch).
     """
     p = SMAArmParams() if params is None else params
-    core = p.core_vector()
+    plant = p.plant_vector()
     x = p.cold_state()
-    mem = physics.initial_memories(x, core)
+    memories = physics.initial_memories(x, plant)
     n_sub = round(dt / sim_dt)
     legs = [T_top, T_bottom] if T_reverse is None else [T_reverse, T_bottom, T_top]
     target, rows = p.T_amb, []
@@ -59,9 +61,9 @@ def quasi_static_loop(
         direction = 1.0 if end > target else -1.0
         while (end - target) * direction > 0:
             target += direction * rate * dt
-            T_dot = direction * rate + 5.0 * (target - x[2])
-            physics.advance(x, mem, _voltage_for(x[2], T_dot, p), n_sub, dt / n_sub, core)
-            rows.append((direction > 0, x[2], x[0], x[3], x[4]))
+            T_dot = direction * rate + 5.0 * (target - x[TEMPERATURE])
+            physics.advance(x, memories, _voltage_for(x[TEMPERATURE], T_dot, p), n_sub, dt / n_sub, plant)
+            rows.append((direction > 0, x[TEMPERATURE], x[THETA], x[STRESS], x[MARTENSITE]))
     a = np.array(rows)
     return QuasiStaticLoop(a[:, 0].astype(bool), a[:, 1], a[:, 2], a[:, 3], a[:, 4])
 
