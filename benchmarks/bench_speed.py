@@ -291,7 +291,7 @@ def bench_ppo(n_envs: int, timesteps: int, repeats: int) -> dict:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from benchmarks.sb3_vec_env import NativeVecEnv
+    from training.sb3_vec_env import NativeVecEnv
 
     torch.set_num_threads(1)
     makers: dict[str, Callable[[], object]] = {

@@ -28,8 +28,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from controllers.policy import ALGOS
 from sma_gym._io import write_text
-from training.evaluate import evaluate_folder, run_episode
+from training.evaluate import evaluate_folder, summarize_episode
 from training.rl_plots import plot_learning_curves
 from training.train import TrainConfig, train
 
@@ -73,7 +74,7 @@ def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eva
         "timesteps": result.num_timesteps,
         "train_seconds": round(train_s, 1),
         "rmse_deg": float(np.mean([m.rmse_deg for m in metrics])),
-        "peak_T": float(max(m.peak_T for m in metrics)),
+        "peak_T": float(max(m.peak_T_C for m in metrics)),
         "over_temperature": int(sum(m.over_temperature for m in metrics)),
         "mean_return": float(np.mean([m.episode_return for m in metrics])),
     }
@@ -120,10 +121,10 @@ def lqr_reference() -> dict:
 
     env = gym.make("SMAArmEstimated-v0", task="steps")
     controller = LQR.from_env(env)
-    metrics = [run_episode(controller, env, s) for s in EVAL_SEEDS]
+    metrics = [summarize_episode(controller, env, s) for s in EVAL_SEEDS]
     return {
         "rmse_deg": float(np.mean([m.rmse_deg for m in metrics])),
-        "peak_T": float(max(m.peak_T for m in metrics)),
+        "peak_T": float(max(m.peak_T_C for m in metrics)),
         "over_temperature": int(sum(m.over_temperature for m in metrics)),
         "mean_return": float(np.mean([m.episode_return for m in metrics])),
     }
@@ -131,7 +132,7 @@ def lqr_reference() -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
-    parser.add_argument("--algo", default="ppo", choices=("ppo", "sac", "td3"))
+    parser.add_argument("--algo", default="ppo", choices=ALGOS)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("-n", "--n-timesteps", type=int, default=300_000, help="agent steps per run")
     parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")

@@ -3,13 +3,54 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from training.benchmark import Job, run_benchmark, write_outputs
-from training.metrics import step_response
+from training.metrics import EpisodeSummary, episode_metrics, step_response
+from training.runner import Trajectory
 from training.scenarios import make_scenario, scenario_names
+
+
+def hand_made_trajectory() -> Trajectory:
+    """100 steps of 10 ms: θ 2° above θ_ref for 50 steps, then 1° below; 2 V for the first 25
+    steps, then 0 V; T 110 °C over steps 10–39, else 50 °C; σ 300 MPa over steps 60–79, else
+    100 MPa; rewards 0.5 each; the estimate 0.1° / 2 °C / 3 MPa off."""
+    n = 100
+    time = np.arange(1, n + 1) * 0.01
+    reference = np.full(n, 0.3)
+    theta = reference + np.radians(np.where(np.arange(n) < 50, 2.0, -1.0))
+    voltage = np.where(np.arange(n) < 25, 2.0, 0.0)
+    T = np.where((np.arange(n) >= 10) & (np.arange(n) < 40), 110.0, 50.0)
+    sigma = np.where((np.arange(n) >= 60) & (np.arange(n) < 80), 300e6, 100e6)
+    state = np.column_stack([theta, np.zeros(n), T, sigma, np.zeros(n)])
+    estimate = state + np.array([np.radians(0.1), 0.0, 2.0, 3e6, 0.0])
+    return Trajectory(time, reference, voltage, state, np.full(n, 0.5), estimate)
+
+
+def test_metrics_of_a_hand_made_trajectory():
+    """Every figure worked out by hand: R = 8 Ω, T_max = 100 °C, σ_max = 200 MPa, dt = 10 ms."""
+    traj = hand_made_trajectory()
+    m = episode_metrics(traj, (), resistance=8.0, T_max=100.0, sigma_max=200e6, dt=0.01)
+    assert m["rmse_deg"] == pytest.approx(math.sqrt((50 * 4 + 50 * 1) / 100))
+    assert m["iae_deg_s"] == pytest.approx((50 * 2 + 50 * 1) * 0.01)  # 1.5 °·s
+    assert m["energy_J"] == pytest.approx(25 * 2.0**2 / 8.0 * 0.01)  # 0.125 J
+    assert m["peak_T_C"] == 110.0 and m["max_abs_error_deg"] == pytest.approx(2.0)
+    assert m["time_over_T_max_s"] == pytest.approx(0.30)
+    assert m["time_over_sigma_max_s"] == pytest.approx(0.20)
+    assert m["observer_rmse_theta_deg"] == pytest.approx(0.1)
+    assert m["observer_rmse_T_C"] == pytest.approx(2.0) and m["observer_rmse_sigma_MPa"] == pytest.approx(3.0)
+    assert "overshoot_deg" not in m  # no steps given
+    params = SimpleNamespace(resistance=8.0, T_max=100.0)
+    assert EpisodeSummary.of(traj, params, 0.01) == EpisodeSummary(
+        rmse_deg=pytest.approx(m["rmse_deg"]), peak_T_C=110.0, energy_J=pytest.approx(0.125),
+        over_temperature=True, steps=100, episode_return=pytest.approx(50.0),
+    )  # fmt: skip
+    cool = Trajectory(traj.time, traj.reference, traj.voltage, traj.state * [1, 1, 0.5, 1, 1], traj.reward)
+    assert not EpisodeSummary.of(cool, params, 0.01).over_temperature  # 55 °C at most
+    assert "observer_rmse_T_C" not in episode_metrics(cool, (), 8.0, 100.0, 200e6, 0.01)
 
 
 def test_step_response_on_a_known_signal():
@@ -28,11 +69,38 @@ def test_step_response_on_a_known_signal():
     assert s05 == pytest.approx(4.0, abs=0.011)
 
 
+def test_staircase_holds_upward_steps_10_s_and_downward_ones_30_s():
+    """Levels at 25, 60, 40, 85 and 50 % of the stroke: up, up, down, up, down."""
+    s = make_scenario("staircase")
+    assert [t for t, _ in s.steps] == [0.0, 10.0, 20.0, 50.0, 60.0] and s.seconds == 90.0
+    assert [t for t, _ in make_scenario("staircase", scale=0.5).steps] == [0.0, 5.0, 10.0, 25.0, 30.0]
+
+
+def test_mismatch_scenario_sets_the_plant_20_percent_off():
+    """Each changed plant field is 0.8× or 1.2× the nominal one, the signs drawn from the seed;
+    the reference is the staircase's; the other scenarios leave the plant nominal."""
+    from sma_gym.params import SMAArmParams
+
+    nominal = SMAArmParams()
+    signs = set()
+    for seed in range(4):
+        s = make_scenario("mismatch", seed=seed)
+        assert {"h0", "k_s", "m_load"} <= set(s.plant), s.plant
+        ratios = {f: v / getattr(nominal, f) for f, v in s.plant.items()}
+        for f, r in ratios.items():
+            assert r == pytest.approx(0.8) or r == pytest.approx(1.2), (f, r)
+        signs.add(tuple(r > 1 for r in ratios.values()))
+        assert np.array_equal(s.reference.levels, make_scenario("staircase").reference.levels)
+    assert len(signs) > 1
+    assert all(not make_scenario(n).plant for n in scenario_names() if n != "mismatch")
+
+
 def test_scenarios_are_seeded_and_reachable():
+    from sma_gym.env import REFERENCE_MARGIN_RAD
     from sma_gym.params import SMAArmParams
     from sma_gym.statics import reachable_range
 
-    low, high = reachable_range(SMAArmParams(), 0.05)
+    low, high = reachable_range(SMAArmParams(), REFERENCE_MARGIN_RAD)
     for name in scenario_names():
         a, b = make_scenario(name, seed=3), make_scenario(name, seed=3)
         assert np.array_equal(a.reference.levels, b.reference.levels) and a.plant == b.plant

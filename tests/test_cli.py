@@ -3,6 +3,7 @@ prefix abbreviations, run folders accepted by ``evaluate``, progress while it ru
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -135,3 +136,43 @@ def test_evaluate_a_run_folder_shows_the_file_and_its_progress(tmp_path, capsys)
         ["[2/2]", "rl-my-run", "on", "sine"],
     ]
     assert "| step-up | rl-my-run |" in "\n".join(out)
+
+
+def test_evaluate_compare_puts_classic_controllers_beside_the_policy(tmp_path, capsys):
+    """``--compare lqr`` adds the benchmark's own LQR rows; ``--out`` writes the tables."""
+    pytest.importorskip("stable_baselines3")
+    from training.benchmark import Job, run_benchmark
+
+    argv = ["evaluate", str(POLICY), "--scenario", "step-up", "--scale", "0.1", "--compare", "lqr"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "and 1 runs of lqr beside it" in out
+    assert "| step-up | rl-ppo_ekfui |" in out and "| step-up | lqr |" in out
+    rows = {r["controller"]: r["metrics"] for r in json.loads((tmp_path / "results.json").read_text())}
+    ((_, lqr, _),) = run_benchmark([Job("lqr", "step-up", 0, 0.1)], workers=1, progress=str)
+    assert rows["lqr"]["rmse_deg"] == lqr["rmse_deg"] and rows["lqr"]["energy_J"] == lqr["energy_J"]
+    assert (tmp_path / "step-up.png").stat().st_size > 0
+    code, err = run_main([*argv[:-1], "pid,mpc"], capsys)
+    assert code == 2 and "unknown --compare controller 'mpc'" in err[-1]
+
+
+def test_demo_prints_its_episode_and_writes_the_plot(tmp_path, capsys):
+    """Bang-bang on the ``hold`` task: 50 s of 10 ms steps, the angle held near the reference."""
+    assert main(["demo", "--task", "hold", "--out", str(tmp_path)]) == 0
+    first, summary, plot = capsys.readouterr().out.splitlines()
+    assert first.startswith("SMAArm-v0, task 'hold', seed 0: 5000 steps, return ")
+    rmse, peak = float(summary.split()[2]), float(summary.split()[6])
+    assert 0 < rmse < 0.5 and 20.0 < peak < 120.0
+    assert (tmp_path / "demo_episode.png").read_bytes()[:4] == b"\x89PNG"
+    assert plot.endswith("demo_episode.png")
+
+
+def test_evaluate_plain_summarises_episodes_of_the_envs_own_task(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    argv = ["evaluate", str(POLICY), "--plain", "--task", "hold", "--seeds", "0", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert f"{POLICY} on task 'hold':" in capsys.readouterr().out
+    header, row = (tmp_path / "evaluation.csv").read_text().splitlines()
+    values = dict(zip(header.split(","), row.split(","), strict=True))
+    assert values["seed"] == "0" and values["steps"] == "5000" and values["over_temperature"] == "False"
+    assert 0 < float(values["rmse_deg"]) < 45.0 and float(values["energy_J"]) > 0

@@ -56,8 +56,9 @@ def test_import_is_light_and_fast():
 def test_sb3_adapter_matches_the_vector_env_and_trains():
     pytest.importorskip("stable_baselines3")
     import torch
-    from sb3_vec_env import NativeVecEnv
     from stable_baselines3 import PPO
+
+    from training.sb3_vec_env import NativeVecEnv
 
     torch.set_num_threads(1)
     venv = NativeVecEnv.make("sma_gym:SMAArm-v0", 3, episode_seconds=0.05)
@@ -81,10 +82,10 @@ def test_sb3_adapter_matches_the_vector_env_and_trains():
         np.testing.assert_array_equal(done, terminated | truncated)
         for i in np.flatnonzero(done):
             np.testing.assert_array_equal(infos[i]["terminal_observation"], ref_info["final_obs"][i])
-            assert infos[i]["TimeLimit.truncated"]
+            assert infos[i]["TimeLimit.truncated"] and infos[i]["episode"]["l"] == 5
     assert done.all()  # 5-step episodes: steps 5 and 10 end every episode
     model = PPO("MlpPolicy", NativeVecEnv.make("sma_gym:SMAArm-v0", 4), n_steps=16, batch_size=32, n_epochs=1)
     model.learn(total_timesteps=64)
     assert model.num_timesteps >= 64
-    with pytest.raises(ValueError, match="SAME_STEP"):
+    with pytest.raises(ValueError, match="DISABLED"):
         NativeVecEnv(gym.make_vec("sma_gym:SMAArm-v0", num_envs=2, vectorization_mode="vector_entry_point"))

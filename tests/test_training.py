@@ -15,8 +15,9 @@ import pytest
 import sma_gym  # noqa: F401
 from controllers.policy import PolicyController, PolicySpec
 from training import train as train_mod
-from training.evaluate import run_episode
+from training.evaluate import summarize_episode
 from training.rl_common import ZooConfig, load_hyperparams, make_env, parse_assignment
+from training.runner import run_episode
 from training.train import TrainConfig, resolve, train
 
 pytest.importorskip("stable_baselines3")
@@ -173,6 +174,30 @@ def test_same_seed_same_policy(tmp_path):
     )
 
 
+def test_native_and_dummy_vec_env_train_the_same_policy(tmp_path, monkeypatch):
+    """No episode ends inside a repeat here, so the native vector env feeds PPO exactly what the
+    DummyVecEnv does: the same statistics, actions and evaluation returns."""
+    built, make = [], train_mod._vec_env
+
+    def recording(*args, **kwargs):
+        venv = make(*args, **kwargs)
+        built.append(type(venv).__name__)
+        return venv
+
+    monkeypatch.setattr(train_mod, "_vec_env", recording)
+    runs = {
+        kind: train(tiny_config(tmp_path / kind, "ppo", env_id="SMAArmEstimated-v0", vec_env=kind))
+        for kind in ("native", "dummy")
+    }
+    native, dummy = (runs[k].out / "final" for k in ("native", "dummy"))
+    assert (native / "vecnormalize.pkl").read_bytes() == (dummy / "vecnormalize.pkl").read_bytes()
+    np.testing.assert_array_equal(controller_volts(native, 0, 60), controller_volts(dummy, 0, 60))
+    returns = [[r.split(",")[2] for r in (f.parent / "evaluations.csv").read_text().split()[1:]]
+               for f in (native, dummy)]  # fmt: skip
+    assert returns[0] == returns[1] and len(returns[0]) == 2
+    assert built == ["NativeVecEnv", "DummyVecEnv", "DummyVecEnv", "DummyVecEnv"]  # training, evaluation
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_resume_continues_the_step_count(tmp_path, algo):
     first = train(tiny_config(tmp_path, algo, n_timesteps=128))
@@ -321,21 +346,135 @@ def test_controllers_and_env_work_without_torch():
     assert out.stdout.strip() == "ok"
 
 
-def test_run_episode_metrics_of_a_known_episode():
-    class Constant:
-        def __init__(self, volts: float) -> None:
-            self.volts = volts
+class ConstantVoltage:
+    """A controller that applies ``volts`` at every step."""
 
-        def reset(self, seed=None) -> None:
-            pass
+    def __init__(self, volts: float) -> None:
+        self.volts = volts
 
-        def act(self, observation, info):
-            return np.array([self.volts], dtype=np.float32)
+    def reset(self, seed=None) -> None:
+        pass
 
+    def act(self, observation, info):
+        return np.array([self.volts], dtype=np.float32)
+
+
+def test_episode_summary_of_known_episodes():
+    """At rest at the cold angle: no error, no energy; 5 V for 1 s: V²/R · 1 s of Joule energy."""
     env = gym.make("SMAArm-v0", task="hold", episode_seconds=1.0)
-    rest = run_episode(Constant(0.0), env, seed=0)  # at rest at the cold angle: no error, no energy
+    rest = summarize_episode(ConstantVoltage(0.0), env, seed=0)
     assert rest.steps == 100 and rest.rmse_deg < 1e-6 and rest.energy_J == 0.0 and not rest.over_temperature
-    p = env.unwrapped.params
-    hot = run_episode(Constant(5.0), env, seed=0)
-    assert hot.energy_J == pytest.approx(25.0 / p.resistance * 1.0)  # V²/R over 1 s
-    assert hot.peak_T > rest.peak_T and hot.rmse_deg > 0.1
+    hot = summarize_episode(ConstantVoltage(5.0), env, seed=0)
+    assert hot.energy_J == pytest.approx(25.0 / env.unwrapped.params.resistance * 1.0)
+    traj = run_episode(env, ConstantVoltage(5.0), seed=0)
+    np.testing.assert_allclose(traj.time, np.arange(1, 101) * 0.01, rtol=1e-12)
+    assert np.all(traj.voltage == 5.0) and traj.estimate is None and traj.state.shape == (100, 5)
+    assert np.all(np.diff(traj.T) > 0)  # heating all along
+    assert hot.episode_return == pytest.approx(traj.reward.sum()) and hot.peak_T_C == traj.T[-1]
+
+
+def test_rl_plots_reads_evaluations_and_draws_curves_with_the_lqr_line(tmp_path, capsys):
+    from training import rl_plots
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "evaluations.csv").write_text("timesteps,wall_seconds,mean_return\n100,1.5,-40\n200,3.0,-20\n")
+    assert rl_plots.read_evaluations(run / "evaluations.csv")["mean_return"].tolist() == [-40.0, -20.0]
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match=r"not an evaluations\.csv"):
+        rl_plots.read_evaluations(tmp_path / "bad.csv")
+    config = {"env_id": "SMAArmEstimated-v0", "env_kwargs": {"episode_seconds": 1.0}}
+    config.update(eval_episodes=2, seed=0)
+    (run / "run.json").write_text(json.dumps(config))
+    png = tmp_path / "curve.png"
+    assert rl_plots.main([str(run / "evaluations.csv"), "-o", str(png), "--lqr-reference", "--log-x"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    line = capsys.readouterr().out
+    assert line.startswith(f"LQR on the evaluation episodes of {run}: mean return ")
+    assert float(line.split()[-1]) < 0  # the reward is a penalty
+
+
+def test_copy_policy_swaps_in_the_whole_folder(tmp_path):
+    from training.train import copy_policy
+
+    dst = tmp_path / "copy"
+    dst.mkdir()
+    (dst / "stale.zip").write_text("from another policy")
+    copy_policy(SHIPPED, dst)
+    assert sorted(p.name for p in dst.iterdir()) == sorted(p.name for p in SHIPPED.iterdir())
+    for f in SHIPPED.iterdir():
+        assert (dst / f.name).read_bytes() == f.read_bytes()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # nothing left aside
+    np.testing.assert_array_equal(controller_volts(dst, 0, 20), controller_volts(SHIPPED, 0, 20))
+
+
+def native_and_dummy(env_id: str, n: int, env_kwargs, obs_wrapper: str = "none"):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training.sb3_vec_env import native_vec_env
+
+    _, chain = resolve(TrainConfig(algo="ppo", out=Path("unused"), env_id=env_id, obs_wrapper=obs_wrapper))
+    dummy = DummyVecEnv([lambda: Monitor(make_env(env_id, env_kwargs, chain))] * n)
+    return native_vec_env(env_id, n, env_kwargs, chain), dummy
+
+
+@pytest.mark.parametrize("env_id", ["SMAArm-v0", "SMAArmEstimated-v0"])
+def test_native_vec_env_equals_dummy_vec_env_of_the_wrapped_envs(env_id):
+    """The training chain (10 control periods per agent step, actions in [-1, 1]) on the native
+    vector env: the DummyVecEnv's observations, rewards, ends and episode records, bit for bit."""
+    native, dummy = native_and_dummy(env_id, 3, {"episode_seconds": 3.0})  # 30 agent steps
+    native.seed(7)
+    dummy.seed(7)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(70, 3, 1)).astype(np.float32)
+    ends = 0
+    for a in actions:
+        (obs, reward, done, infos), (obs_d, reward_d, done_d, infos_d) = native.step(a), dummy.step(a)
+        np.testing.assert_array_equal(obs, obs_d)
+        np.testing.assert_array_equal(reward, reward_d)
+        np.testing.assert_array_equal(done, done_d)
+        for i in np.flatnonzero(done):
+            last, last_d = infos[i]["terminal_observation"], infos_d[i]["terminal_observation"]
+            np.testing.assert_array_equal(last, last_d)
+            assert infos[i]["TimeLimit.truncated"] and infos_d[i]["TimeLimit.truncated"]
+            assert (infos[i]["episode"]["r"], infos[i]["episode"]["l"]) == (
+                infos_d[i]["episode"]["r"], infos_d[i]["episode"]["l"],
+            )  # fmt: skip
+            ends += 1
+    assert ends == 6  # two whole episodes per arm
+
+
+def test_native_vec_env_ends_an_episode_that_terminates_inside_a_repeat():
+    """T_max 30 °C at 5 V: over temperature within the first agent step; the episode ends there
+    (the DummyVecEnv's terminal observation and reward) and the arm starts a fresh episode."""
+    kwargs = {"episode_seconds": 3.0, "params": {"T_max": 30.0}}
+    native, dummy = native_and_dummy("SMAArm-v0", 2, kwargs)
+    native.seed(1)
+    dummy.seed(1)
+    first = native.reset()
+    np.testing.assert_array_equal(first, dummy.reset())
+    full = np.ones((2, 1), dtype=np.float32)  # +1 → 5 V
+    (obs, reward, done, infos), (_, reward_d, done_d, infos_d) = native.step(full), dummy.step(full)
+    assert done.all() and done_d.all()
+    np.testing.assert_array_equal(reward, reward_d)
+    for i in range(2):
+        np.testing.assert_array_equal(infos[i]["terminal_observation"], infos_d[i]["terminal_observation"])
+        assert not infos[i]["TimeLimit.truncated"] and infos[i]["episode"]["l"] == 1
+    cold = gym.make("SMAArm-v0", task="hold").unwrapped.params.theta_cold
+    np.testing.assert_allclose(obs[:, 0], cold, atol=0.01)  # a fresh episode, at rest at the cold angle
+
+
+def test_train_uses_the_native_vector_env_where_the_chain_allows():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training.sb3_vec_env import NativeVecEnv
+
+    native, _ = native_and_dummy("SMAArmEstimated-v0", 2, {})
+    assert isinstance(native, NativeVecEnv) and native.repeat == 10
+    oracle, _ = native_and_dummy("SMAArm-v0", 2, {}, obs_wrapper="oracle")
+    assert oracle is None  # no vector OracleState: train falls back to DummyVecEnv
+    config = TrainConfig(algo="ppo", out=Path("unused"), env_id="SMAArm-v0", obs_wrapper="history")
+    assert isinstance(train_mod._vec_env(config, resolve(config)[1], 2, native=True), DummyVecEnv)
+    with pytest.raises(ValueError, match="vec_env must be one of"):
+        TrainConfig(algo="ppo", out=Path("unused"), vec_env="subproc")

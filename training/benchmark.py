@@ -1,8 +1,9 @@
 """``sma-gym benchmark``: every controller on the standard seeded scenarios.
 
-`run_episode` drives one controller through one `Scenario` and returns its metrics and
-trajectory; `run_benchmark` runs the (controller × scenario) grid on a process pool (each job
-builds its own env and controller, so the results equal a serial run bit for bit) and
+`run_scenario` drives one controller through one `Scenario` (with `training.runner.run_episode`)
+and returns its metrics (`training.metrics`) and trajectory; `run_benchmark` runs the
+(controller × scenario) grid on a process pool (each job builds its own env and controller, so
+the results equal a serial run bit for bit) and
 `write_outputs` writes the Markdown and CSV tables, a JSON of every metric and, per scenario, a
 plot of the controllers' angles, voltages and temperatures, each file atomically.
 
@@ -130,40 +131,34 @@ def build_controller(name: str, scenario):
     return builders[name](), make_env(scenario)
 
 
-def run_episode(controller, scenario, env=None, seed: int = 0):
-    """Run ``controller`` through ``scenario`` once; returns (metrics dict, `Trajectory`)."""
-    import numpy as np
+def run_scenario(controller, scenario, env, seed: int = 0):
+    """``controller`` through ``scenario`` on ``env`` (see `make_env`) once, the reference given
+    at reset; returns (metrics dict with its ``"status"``, `Trajectory`)."""
+    from training.metrics import episode_metrics
+    from training.runner import run_episode
 
-    from training.metrics import Trajectory, episode_metrics
-
-    env = make_env(scenario) if env is None else env
-    obs, info = env.reset(seed=seed, options={"reference": scenario.reference})
-    controller.reset(seed=seed)
-    rows, est = [], []
-    done = False
-    while not done:
-        action = controller.act(obs, info)
-        obs, _, terminated, truncated, info = env.step(action)
-        s = info["state"]
-        rows.append((info["time"], s[0], info["reference"], info["voltage"], s[2], s[3]))
-        if "estimate" in info:
-            e = info["estimate"]
-            est.append((e[0], e[2], e[3]))
-        done = terminated or truncated
-    a = np.array(rows)
-    e = np.array(est) if len(est) == len(rows) else None
-    traj = Trajectory(
-        *(a[:, j] for j in range(6)),
-        theta_hat=None if e is None else e[:, 0],
-        T_hat=None if e is None else e[:, 1],
-        sigma_hat=None if e is None else e[:, 2],
-    )
-    if not np.isfinite(a).all():
-        raise RuntimeError(f"non-finite trajectory in scenario {scenario.name!r}")
+    traj = run_episode(env, controller, seed, {"reference": scenario.reference})
     p = env.unwrapped.episode_params
     metrics = episode_metrics(traj, scenario.steps, p.resistance, p.T_max, p.sigma_max, env.unwrapped.dt)
     metrics["status"] = status(metrics)
     return metrics, traj
+
+
+def job_scenario(job: Job):
+    """The `Scenario` of ``job``: its name, seed and time scale, on the nominal model."""
+    from training.scenarios import make_scenario
+
+    return make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
+
+
+def timed_run(job: Job, scenario, controller, env):
+    """`run_scenario` of ``job`` on ``env``, which it then closes; returns (job, metrics with its
+    ``"wall_s"``, trajectory dict): one row of the results."""
+    t0 = time.perf_counter()
+    metrics, traj = run_scenario(controller, scenario, env, seed=job.seed)
+    metrics["wall_s"] = time.perf_counter() - t0
+    env.close()
+    return job, metrics, traj.as_dict()
 
 
 def status(m: dict) -> str:
@@ -179,15 +174,8 @@ def status(m: dict) -> str:
 
 
 def _run_job(job: Job):
-    from training.scenarios import make_scenario
-
-    scenario = make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
-    controller, env = build_controller(job.controller, scenario)
-    t0 = time.perf_counter()
-    metrics, traj = run_episode(controller, scenario, env, seed=job.seed)
-    metrics["wall_s"] = time.perf_counter() - t0
-    env.close()
-    return job, metrics, traj.as_dict()
+    scenario = job_scenario(job)
+    return timed_run(job, scenario, *build_controller(job.controller, scenario))
 
 
 def run_benchmark(jobs, workers: int = 2, progress=print):

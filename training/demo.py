@@ -1,5 +1,5 @@
-"""``sma-gym demo``: one scripted episode (bang-bang with a hysteresis-aware band), a summary
-and a plot of θ, θ_ref, V, T, σ and ξ."""
+"""``sma-gym demo``: one scripted episode of ``SMAArm-v0`` (bang-bang on the measured angle), its
+summary and a plot of θ, θ_ref, V, T, σ and ξ."""
 
 from __future__ import annotations
 
@@ -19,28 +19,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_out_argument(parser, "results/demo")
 
 
+class BangBang:
+    """``volts`` while the measured angle is below the reference, else 0 V (the wire cools)."""
+
+    def __init__(self, volts: float = 2.5) -> None:
+        self.volts = volts
+
+    def reset(self, seed=None) -> None:
+        """Stateless: nothing to reset."""
+
+    def act(self, observation, info):
+        import numpy as np
+
+        measured, reference = observation[0], observation[1]
+        return np.array([self.volts if measured < reference else 0.0], dtype=np.float32)
+
+
 def run(args: argparse.Namespace) -> int:
     import gymnasium as gym
-    import numpy as np
 
-    from sma_gym.plotting import episode_arrays, plot_episode
+    from sma_gym.plotting import plot_episode
+    from training.metrics import EpisodeSummary
+    from training.runner import run_episode
 
     env = gym.make("sma_gym:SMAArm-v0", task=args.task)
-    obs, info = env.reset(seed=args.seed)
-    infos, total, done = [info], 0.0, False
-    while not done:
-        # heat at 2.5 V while below the reference, else let the wire cool (V = 0)
-        voltage = 2.5 if obs[0] < obs[1] else 0.0
-        obs, reward, terminated, truncated, info = env.step(np.array([voltage], dtype=np.float32))
-        infos.append(info)
-        total += reward
-        done = terminated or truncated
-    a = episode_arrays(infos)
-    err = np.degrees(a["theta"] - a["reference"])
-    energy = float(np.sum(a["voltage"][1:] ** 2) / env.unwrapped.params.resistance * env.unwrapped.dt)
-    print(f"SMAArm-v0, task {args.task!r}, seed {args.seed}: {len(infos) - 1} steps, return {total:.1f}")
-    rmse = np.sqrt(np.mean(err**2))
-    print(f"  tracking RMSE {rmse:.2f} deg, peak T {a['T'].max():.1f} °C, energy {energy:.1f} J")
-    plot_episode(infos, args.out / "demo_episode.png", title="sma-gym demo: bang-bang on the measured angle")
-    print(f"  plot: {args.out / 'demo_episode.png'}")
+    traj = run_episode(env, BangBang(), seed=args.seed)
+    m = EpisodeSummary.of(traj, env.unwrapped.episode_params, env.unwrapped.dt)
+    print(f"SMAArm-v0, task {args.task!r}, seed {args.seed}: {m.steps} steps, return {m.episode_return:.1f}")
+    print(f"  tracking RMSE {m.rmse_deg:.2f} deg, peak T {m.peak_T_C:.1f} °C, energy {m.energy_J:.1f} J")
+    rows = [
+        {"time": t, "state": x, "reference": r, "voltage": v}
+        for t, x, r, v in zip(traj.time, traj.state, traj.reference, traj.voltage, strict=True)
+    ]
+    path = args.out / "demo_episode.png"
+    title = "sma-gym demo: bang-bang on the measured angle"
+    plot_episode(rows, path, params=env.unwrapped.episode_params, title=title)
+    print(f"  plot: {path}")
     return 0

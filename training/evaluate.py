@@ -3,19 +3,17 @@
 POLICY is a policy folder (``training/policies/<name>``, any folder with ``policy.json``) or the
 run folder that ``sma-gym train`` prints (its ``best/`` policy); `policy_folder` resolves it.
 `evaluate_on_scenarios` runs the policy through the scenario suite (``training.scenarios``) with
-the benchmark's env, episode loop and metrics (``training.benchmark``, ``training.metrics``), so
-its rows equal the policy's rows of ``sma-gym benchmark``; ``--compare lqr`` adds classic
-controllers. `run_episode` is the plain episode loop on an env's own task (one controller, one
-env, one seed), used by the observability study and the tests (``--plain``).
+the benchmark's env and run (``training.benchmark``), so its rows equal the policy's rows of
+``sma-gym benchmark``; ``--compare lqr`` adds classic controllers. ``--plain`` instead runs
+episodes of the env's own task and prints their `EpisodeSummary` (`summarize_episode`).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -23,57 +21,28 @@ import numpy as np
 
 from sma_gym.tasks import TASKS
 from training.cli import UsageError, names, nonnegative_int
+from training.metrics import EpisodeSummary
+from training.runner import run_episode
 
 HELP = "evaluate a saved policy (a policy folder or a sma-gym train run folder) on the standard scenarios"
 
 
-@dataclass(frozen=True)
-class EpisodeMetrics:
-    """rmse_deg: tracking RMSE over the episode (°); peak_T: highest wire temperature (°C);
-    energy_J: Joule energy ∑ V²/R dt (J); over_temperature: T passed T_max; steps; episode_return."""
-
-    rmse_deg: float
-    peak_T: float
-    energy_J: float
-    over_temperature: bool
-    steps: int
-    episode_return: float
-
-
-def run_episode(
-    controller: Any, env: Any, seed: int | None, options: Mapping[str, Any] | None = None
-) -> EpisodeMetrics:
-    """Run ``controller`` (``reset``/``act``) for one episode of ``env`` reset with ``seed``."""
-    obs, info = env.reset(seed=seed, options=None if options is None else dict(options))
-    controller.reset(seed=seed)
-    p = env.unwrapped.episode_params
-    dt = env.unwrapped.dt
-    sq_err, peak, energy, total, steps, over = 0.0, info["state"][2], 0.0, 0.0, 0, False
-    done = False
-    while not done:
-        obs, reward, terminated, truncated, info = env.step(controller.act(obs, info))
-        x = info["state"]
-        sq_err += (x[0] - info["reference"]) ** 2
-        peak = max(peak, x[2])
-        energy += info["voltage"] ** 2 / p.resistance * dt
-        total += reward
-        over = over or info["over_temperature"]
-        steps += 1
-        done = terminated or truncated
-    rmse = math.degrees(math.sqrt(sq_err / steps))
-    return EpisodeMetrics(rmse, float(peak), float(energy), bool(over), steps, float(total))
+def summarize_episode(controller: Any, env: Any, seed: int | None) -> EpisodeSummary:
+    """The `EpisodeSummary` of one episode of ``controller`` on ``env`` reset with ``seed``."""
+    traj = run_episode(env, controller, seed)
+    return EpisodeSummary.of(traj, env.unwrapped.episode_params, env.unwrapped.dt)
 
 
 def evaluate_folder(
     path: Path, seeds: list[int], task: str, env_overrides: Mapping[str, Any]
-) -> list[EpisodeMetrics]:
-    """`run_episode` of the policy in ``path`` on its own env with ``task`` for each seed."""
+) -> list[EpisodeSummary]:
+    """`summarize_episode` of the policy in ``path`` on its own env with ``task`` for each seed."""
     from controllers.policy import PolicyController
 
     controller = PolicyController.load(path)
     env = controller.make_env(task=task, **env_overrides)
     try:
-        return [run_episode(controller, env, s) for s in seeds]
+        return [summarize_episode(controller, env, s) for s in seeds]
     finally:
         env.close()
 
@@ -84,26 +53,20 @@ def evaluate_on_scenarios(
     """The policy in ``path`` through each benchmark scenario, with the benchmark's env, episode
     loop and metrics; returns ``[(Job, metrics, trajectory dict)]`` as `training.benchmark` does.
     ``progress`` (e.g. ``print``) gets the benchmark's line for each finished scenario."""
-    import time
-
     from controllers.policy import PolicyController
     from training import benchmark
     from training.metrics import progress_line
-    from training.scenarios import make_scenario
 
     controller = PolicyController.load(path)
     name = label or benchmark.RL_PREFIX + Path(path).name
     results = []
     for i, scenario_name in enumerate(scenarios):
-        scenario = make_scenario(scenario_name, seed=seed, params=benchmark.nominal_params(), scale=scale)
+        job = benchmark.Job(name, scenario_name, seed, scale)
+        scenario = benchmark.job_scenario(job)
         env = benchmark.policy_env(controller, scenario)
-        t0 = time.perf_counter()
-        metrics, traj = benchmark.run_episode(controller, scenario, env, seed=seed)
-        metrics["wall_s"] = time.perf_counter() - t0
-        env.close()
-        results.append((benchmark.Job(name, scenario_name, seed, scale), metrics, traj.as_dict()))
+        results.append(benchmark.timed_run(job, scenario, controller, env))
         if progress is not None:
-            progress(progress_line(i + 1, len(scenarios), name, scenario_name, metrics))
+            progress(progress_line(i + 1, len(scenarios), name, scenario_name, results[-1][1]))
     return results
 
 
@@ -168,11 +131,11 @@ def _plain(args: argparse.Namespace, folder: Path) -> int:
     lines = [header, "|---|---|---|---|---|---|"]
     for seed, m in zip(args.seeds, rows, strict=True):
         lines.append(
-            f"| {seed} | {m.rmse_deg:.2f} | {m.peak_T:.1f} | {m.energy_J:.1f} | {m.over_temperature} | "
+            f"| {seed} | {m.rmse_deg:.2f} | {m.peak_T_C:.1f} | {m.energy_J:.1f} | {m.over_temperature} | "
             f"{m.episode_return:.1f} |"
         )
     rmse = np.mean([m.rmse_deg for m in rows])
-    lines.append(f"| mean | {rmse:.2f} | {max(m.peak_T for m in rows):.1f} | | | |")
+    lines.append(f"| mean | {rmse:.2f} | {max(m.peak_T_C for m in rows):.1f} | | | |")
     print(f"{folder} on task {args.task!r}:")
     print("\n".join(lines))
     if args.out is not None:

@@ -1,4 +1,9 @@
-"""Metrics of one benchmark episode, from its trajectory (all arrays per control step)."""
+"""Figures of merit of one episode, from its `training.runner.Trajectory`.
+
+`episode_metrics` gives the benchmark's figures (the columns of ``METRIC_COLUMNS`` and the
+per-step responses), `EpisodeSummary` the short summary of ``sma-gym evaluate --plain``; both
+come from the same definitions (RMSE, energy ∑V²/R·dt, peak T, time above T_max).
+"""
 
 from __future__ import annotations
 
@@ -7,11 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["METRIC_COLUMNS", "Trajectory", "episode_metrics", "progress_line", "step_response"]
+from training.runner import Trajectory
+
+__all__ = ["METRIC_COLUMNS", "EpisodeSummary", "episode_metrics", "progress_line", "step_response"]
 
 SETTLE_BAND_DEG = 0.5
 SETTLE_FRACTION = 0.02
 STEADY_SECONDS = 2.0  # the steady-state error is the mean |e| over the last 2 s of each step
+STEP_KEYS = ("overshoot_deg", "settle_05_s", "settle_2pct_s", "steady_error_deg")  # of `step_response`
 
 # (key, column title, format) of the results table
 METRIC_COLUMNS = (
@@ -37,30 +45,6 @@ def progress_line(done: int, total: int, controller: str, scenario: str, m) -> s
         f"[{done}/{total}] {controller:>15} on {scenario:<16} "
         f"RMSE {m['rmse_deg']:6.2f}°  peak T {m['peak_T_C']:6.1f} °C  {m['status']}  ({m['wall_s']:.1f} s)"
     )
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """One episode, per control step k = 1..n: time (s), theta, reference (rad), voltage (V),
-    T (°C), sigma (Pa), and the estimate ``theta_hat`` (rad), ``T_hat`` (°C), ``sigma_hat`` (Pa)
-    (NaN-free; None without an observer)."""
-
-    time: np.ndarray
-    theta: np.ndarray
-    reference: np.ndarray
-    voltage: np.ndarray
-    T: np.ndarray
-    sigma: np.ndarray
-    theta_hat: np.ndarray | None = None
-    T_hat: np.ndarray | None = None
-    sigma_hat: np.ndarray | None = None
-
-    def as_dict(self) -> dict[str, np.ndarray]:
-        out = {k: getattr(self, k) for k in ("time", "theta", "reference", "voltage", "T", "sigma")}
-        for k in ("theta_hat", "T_hat", "sigma_hat"):
-            if getattr(self, k) is not None:
-                out[k] = getattr(self, k)
-        return out
 
 
 def step_response(t: np.ndarray, theta: np.ndarray, start: float, end: float, target: float, initial: float):
@@ -91,21 +75,42 @@ def step_response(t: np.ndarray, theta: np.ndarray, start: float, end: float, ta
     return overshoot, settle(SETTLE_BAND_DEG), settle(max(SETTLE_FRACTION * step_size, 1e-9)), steady
 
 
+def tracking_error_deg(traj: Trajectory) -> np.ndarray:
+    """θ − θ_ref at every step (°)."""
+    return np.degrees(traj.theta - traj.reference)
+
+
+def rmse_deg(traj: Trajectory) -> float:
+    """Tracking RMSE over the episode (°)."""
+    return float(np.sqrt(np.mean(tracking_error_deg(traj) ** 2)))
+
+
+def energy_J(traj: Trajectory, resistance: float, dt: float) -> float:
+    """Joule energy ∑ V²/R · dt (J) of the wire of ``resistance`` (Ω), control period ``dt`` (s)."""
+    return float(np.sum(traj.voltage**2) / resistance * dt)
+
+
+def time_over_T_max_s(traj: Trajectory, T_max: float, dt: float) -> float:
+    """Time (s) the wire spent above ``T_max`` (°C)."""
+    return float(np.count_nonzero(T_max < traj.T) * dt)
+
+
 def episode_metrics(traj: Trajectory, steps, resistance: float, T_max: float, sigma_max: float, dt: float):
     """The metrics dict of one episode (the keys of ``METRIC_COLUMNS`` plus per-step lists).
 
     ``steps``: (start time s, level rad) of the reference's steps (empty: no step metrics);
-    ``resistance`` (Ω) of the plant for the energy ∫V²/R dt (J).
+    ``resistance`` (Ω) of the plant for the energy; ``T_max`` (°C) and ``sigma_max`` (Pa) the
+    limits whose exceedance is timed; ``dt`` the control period (s).
     """
-    err = np.degrees(traj.theta - traj.reference)
-    out: dict[str, object] = {
-        "rmse_deg": float(np.sqrt(np.mean(err**2))),
-        "iae_deg_s": float(np.sum(np.abs(err)) * dt),
-        "energy_J": float(np.sum(traj.voltage**2) / resistance * dt),
+    error_deg = tracking_error_deg(traj)
+    metrics: dict[str, object] = {
+        "rmse_deg": rmse_deg(traj),
+        "iae_deg_s": float(np.sum(np.abs(error_deg)) * dt),
+        "energy_J": energy_J(traj, resistance, dt),
         "peak_T_C": float(traj.T.max()),
-        "time_over_T_max_s": float(np.count_nonzero(T_max < traj.T) * dt),
+        "time_over_T_max_s": time_over_T_max_s(traj, T_max, dt),
         "time_over_sigma_max_s": float(np.count_nonzero(traj.sigma > sigma_max) * dt),
-        "max_abs_error_deg": float(np.abs(err).max()),
+        "max_abs_error_deg": float(np.abs(error_deg).max()),
     }
     per_step = []
     t_end = float(traj.time[-1]) + dt
@@ -117,25 +122,38 @@ def episode_metrics(traj: Trajectory, steps, resistance: float, T_max: float, si
             continue
         per_step.append(step_response(traj.time, traj.theta, start, end, level, initial))
     if per_step:
-        a = np.array(per_step)
-        out["overshoot_deg"] = float(a[:, 0].max())
-        out["settle_05_s"] = float(a[:, 1].max())
-        out["settle_2pct_s"] = float(a[:, 2].max())
-        out["steady_error_deg"] = float(a[:, 3].max())
-        out["per_step"] = [
-            dict(
-                zip(
-                    ("overshoot_deg", "settle_05_s", "settle_2pct_s", "steady_error_deg"),
-                    map(float, row),
-                    strict=True,
-                )
-            )
-            for row in per_step
-        ]
-    if traj.theta_hat is not None:
-        out["observer_rmse_theta_deg"] = float(
-            np.degrees(np.sqrt(np.mean((traj.theta_hat - traj.theta) ** 2)))
+        responses = np.array(per_step)
+        for j, key in enumerate(STEP_KEYS):
+            metrics[key] = float(responses[:, j].max())
+        metrics["per_step"] = [dict(zip(STEP_KEYS, map(float, row), strict=True)) for row in per_step]
+    if traj.estimate is not None:
+        error = traj.estimate[:, :4] - traj.state[:, :4]
+        metrics["observer_rmse_theta_deg"] = float(np.degrees(np.sqrt(np.mean(error[:, 0] ** 2))))
+        metrics["observer_rmse_T_C"] = float(np.sqrt(np.mean(error[:, 2] ** 2)))
+        metrics["observer_rmse_sigma_MPa"] = float(np.sqrt(np.mean(error[:, 3] ** 2)) / 1e6)
+    return metrics
+
+
+@dataclass(frozen=True)
+class EpisodeSummary:
+    """rmse_deg: tracking RMSE (°); peak_T_C: highest wire temperature (°C); energy_J: Joule
+    energy (J); over_temperature: T passed T_max; steps: control steps; episode_return: ∑ reward."""
+
+    rmse_deg: float
+    peak_T_C: float
+    energy_J: float
+    over_temperature: bool
+    steps: int
+    episode_return: float
+
+    @classmethod
+    def of(cls, traj: Trajectory, params, dt: float) -> EpisodeSummary:
+        """The summary of ``traj`` on a plant of ``params`` (`SMAArmParams`), period ``dt`` (s)."""
+        return cls(
+            rmse_deg=rmse_deg(traj),
+            peak_T_C=float(traj.T.max()),
+            energy_J=energy_J(traj, params.resistance, dt),
+            over_temperature=time_over_T_max_s(traj, params.T_max, dt) > 0.0,
+            steps=len(traj),
+            episode_return=float(np.sum(traj.reward)),
         )
-        out["observer_rmse_T_C"] = float(np.sqrt(np.mean((traj.T_hat - traj.T) ** 2)))
-        out["observer_rmse_sigma_MPa"] = float(np.sqrt(np.mean((traj.sigma_hat - traj.sigma) ** 2)) / 1e6)
-    return out

@@ -20,6 +20,7 @@ from typing import Any
 
 import yaml
 
+from controllers.policy import ALGOS, ANGLE_HISTORY, ORACLE_STATE, RESCALE_ACTION
 from sma_gym._io import current_umask
 
 __all__ = [
@@ -34,12 +35,11 @@ __all__ = [
     "save_policy",
 ]
 
-ALGOS = ("ppo", "sac", "td3")
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
 OBS_WRAPPERS = {
     "none": None,
-    "oracle": ("training.rl_wrappers.OracleState", {}),
-    "history": ("training.rl_wrappers.AngleHistory", {"length": 8}),
+    "oracle": (ORACLE_STATE, {}),
+    "history": (ANGLE_HISTORY, {"length": 8}),
 }
 EXPONENT_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 ZOO_ONLY = ("frame_stack", "callback", "vec_env_wrapper", "normalize_kwargs")  # not supported here
@@ -191,7 +191,7 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any], wrappers: Sequence[tupl
     env = gym_make(env_id, **dict(env_kwargs))
     for name, kwargs in wrappers:
         kwargs = dict(kwargs)
-        if name == "gymnasium.wrappers.RescaleAction":  # float32 bounds, as the action box
+        if name == RESCALE_ACTION:  # float32 bounds, as the action box
             kwargs = {k: np.float32(v) for k, v in kwargs.items()}
         env = _import_class(name)(env, **kwargs)
     return env

@@ -68,8 +68,8 @@ def lqr_eval_return(run_folder: str | Path) -> float:
     import json
 
     from controllers.state_feedback import LQR
-    from training.evaluate import run_episode
     from training.rl_common import make_env
+    from training.runner import run_episode
     from training.train import EVAL_SEED_OFFSET
 
     config = json.loads((Path(run_folder) / "run.json").read_text())
@@ -78,7 +78,7 @@ def lqr_eval_return(run_folder: str | Path) -> float:
     returns = []
     for i in range(config["eval_episodes"]):
         seed = config["seed"] + EVAL_SEED_OFFSET if i == 0 else None  # one seeded reset, then the stream
-        returns.append(run_episode(controller, env, seed).episode_return)
+        returns.append(float(np.sum(run_episode(env, controller, seed).reward)))
     return float(np.mean(returns))
 
 

@@ -2,8 +2,9 @@
 
 Each `Scenario` fixes its reference profile (a `sma_gym.Reference`), its length, the plant's
 parameter overrides (the controllers and the observer keep the nominal model) and the
-measurement noise. Downward steps are held 30 s and upward ones 10 s, so every level can be
-reached, cooling (which cannot be forced) included.
+measurement noise. Steps are held as long as the env's ``steps`` task holds them (upward
+``HEATING_HOLD_S``, downward ``COOLING_HOLD_S``), so every level can be reached, cooling (which
+cannot be forced) included; levels keep the env's margin ``REFERENCE_MARGIN_RAD`` to the stroke.
 """
 
 from __future__ import annotations
@@ -13,13 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sma_gym.env import REFERENCE_MARGIN_RAD
 from sma_gym.params import SMAArmParams
-from sma_gym.tasks import Reference, make_reference
+from sma_gym.tasks import COOLING_HOLD_S, HEATING_HOLD_S, Reference, make_reference
 
 __all__ = ["MISMATCH_FIELDS", "SCENARIOS", "Scenario", "make_scenario", "scenario_names"]
 
 NOISE_STD = 1e-3  # rad, the env's default measurement noise
-UP_HOLD, DOWN_HOLD = 10.0, 30.0  # s
 # plant fields set ±20 % off the controllers' and observer's model in `mismatch` (the signs are
 # drawn from the scenario seed); the transformation temperatures stay: 20 % of A_s would move the
 # band by 14 °C, past any hysteresis-based design
@@ -41,16 +42,13 @@ class Scenario:
     steps: tuple[tuple[float, float], ...] = ()
     description: str = ""
 
-    def __hash__(self) -> int:
-        return hash(self.name)
 
-
-def _steps_reference(levels, start_hold: float = UP_HOLD) -> tuple[Reference, tuple, float]:
+def _steps_reference(levels, start_hold: float = HEATING_HOLD_S) -> tuple[Reference, tuple, float]:
     times, t = [], 0.0
     for i, level in enumerate(levels):
         times.append(t)
         up = i == 0 or level > levels[i - 1]
-        t += start_hold if i == 0 else (UP_HOLD if up else DOWN_HOLD)
+        t += start_hold if i == 0 else (HEATING_HOLD_S if up else COOLING_HOLD_S)
     ref = Reference(np.array(times), np.array(levels, dtype=np.float64))
     return ref, tuple(zip(times, (float(v) for v in levels), strict=True)), t
 
@@ -58,7 +56,7 @@ def _steps_reference(levels, start_hold: float = UP_HOLD) -> tuple[Reference, tu
 def _stroke(p: SMAArmParams) -> tuple[float, float]:
     from sma_gym.statics import reachable_range
 
-    low, high = reachable_range(p, 0.05)
+    low, high = reachable_range(p, REFERENCE_MARGIN_RAD)
     return float(low), float(high)
 
 
@@ -88,7 +86,7 @@ def _staircase_levels(p):
 
 
 def _staircase(p, rng, scale, name="staircase", **kw):
-    ref, steps, total = _steps_reference(_staircase_levels(p), UP_HOLD)
+    ref, steps, total = _steps_reference(_staircase_levels(p))
     times = np.array([s[0] for s in steps]) * scale
     ref = Reference(times, ref.levels)
     steps = tuple(zip(times.tolist(), ref.levels.tolist(), strict=True))

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from controllers.policy import RESCALE_ACTION
 from sma_gym._io import atomic_write, write_text
 from training.cli import UsageError, nonnegative_int
 from training.rl_common import (
@@ -44,8 +45,8 @@ from training.rl_common import (
 HELP = "train PPO, SAC or TD3 on an sma-gym env (hyperparameters from training/hyperparams/<algo>.yml)"
 DEFAULT_ENV_ID = "SMAArmEstimated-v0"
 EVAL_SEED_OFFSET = 1_000_003
-RESCALE = "gymnasium.wrappers.RescaleAction"
 RUN_FILE = "run.json"  # every run folder holds it: what --force is allowed to clear
+VEC_ENVS = ("native", "dummy")
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,9 @@ class TrainConfig:
     """One training run. env_kwargs: keywords of the env id; obs_wrapper: "none", "oracle" (true
     state) or "history" (angle/voltage history); hyperparams: overrides of the YAML entry;
     n_timesteps: agent steps (None: the YAML's); eval_freq and checkpoint_freq: agent steps between
-    evaluations / checkpoints; eval_episodes: episodes per evaluation."""
+    evaluations / checkpoints; eval_episodes: episodes per evaluation; vec_env: the training envs,
+    "native" (the env id's batched vector env where it has one and the wrapper chain allows it,
+    see `training.sb3_vec_env`) or "dummy" (a DummyVecEnv of scalar envs)."""
 
     algo: str
     out: Path
@@ -70,10 +73,13 @@ class TrainConfig:
     progress_bar: bool = True
     verbose: int = 0
     command: str = ""
+    vec_env: str = "native"
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.obs_wrapper not in OBS_WRAPPERS:
             raise ValueError(f"obs_wrapper must be one of {sorted(OBS_WRAPPERS)}, got {self.obs_wrapper!r}")
         for name in ("eval_freq", "eval_episodes", "checkpoint_freq"):
@@ -111,14 +117,24 @@ def resolve(config: TrainConfig) -> tuple[ZooConfig, tuple[tuple[str, dict[str, 
     chain = [(name, dict(kwargs)) for name, kwargs in zoo.env_wrapper]
     extra = OBS_WRAPPERS[config.obs_wrapper]
     if extra is not None:
-        at = next((i for i, (name, _) in enumerate(chain) if name == RESCALE), len(chain))
+        at = next((i for i, (name, _) in enumerate(chain) if name == RESCALE_ACTION), len(chain))
         chain.insert(at, (extra[0], dict(extra[1])))
     return zoo, tuple(chain)
 
 
-def _vec_env(config: TrainConfig, chain, n_envs: int):
+def _vec_env(config: TrainConfig, chain, n_envs: int, native: bool = False):
+    """``n_envs`` copies of the wrapped env: the env id's native vector env (see
+    `training.sb3_vec_env.native_vec_env`) when ``native`` and the chain allows it, else a
+    ``DummyVecEnv`` of Monitor-wrapped scalar envs."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
+
+    if native:
+        from training.sb3_vec_env import native_vec_env
+
+        venv = native_vec_env(config.env_id, n_envs, config.env_kwargs, chain)
+        if venv is not None:
+            return venv
 
     def factory():
         return Monitor(make_env(config.env_id, config.env_kwargs, chain))
@@ -323,7 +339,7 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
     if resume and last is None:
         raise UsageError(f"--resume: no checkpoint in {out / 'checkpoints'} (last.json is missing)")
 
-    env = _vec_env(config, chain, zoo.n_envs)
+    env = _vec_env(config, chain, zoo.n_envs, native=config.vec_env == "native")
     eval_env = _vec_env(config, chain, 1)
     if zoo.normalize is not None:
         gamma = zoo.algo_kwargs.get("gamma", 0.99)
@@ -433,6 +449,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
+    parser.add_argument(
+        "--vec-env",
+        choices=VEC_ENVS,
+        default="native",
+        help="training envs: native (the env's batched vector env where the wrappers allow) or dummy",
+    )
     parser.add_argument("--save-policy", type=Path, help="also copy the best policy folder here")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
@@ -459,6 +481,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
             checkpoint_freq=args.checkpoint_freq,
             progress_bar=not args.no_progress,
             verbose=args.verbose,
+            vec_env=args.vec_env,
             command="sma-gym train " + shlex.join(sys.argv[2:]) if sys.argv[1:2] == ["train"] else "",
         )
         resolve(config)
