@@ -1,7 +1,8 @@
 """Observers of the SMA arm: the paper's EKF-UI, comparison estimators and the estimated-state env.
 
 See ``docs/observers.md``. Public names: :class:`EKFUI`, :class:`EKF`, :class:`AugmentedEKF`,
-:func:`make_estimator`, :class:`EstimatedStateWrapper`, :func:`make_estimated_env`.
+:func:`make_estimator`, :class:`EstimatedStateWrapper`, :func:`make_estimated_env`; to add an
+estimator: :class:`Estimator`, :class:`FilterKernel` and the registry ``ESTIMATORS``.
 """
 
 from observers.estimators import (
@@ -12,10 +13,12 @@ from observers.estimators import (
     AugmentedEKF,
     AugmentedTuning,
     Estimator,
+    KalmanEstimator,
     KalmanTuning,
     SlidingModeTuning,
     make_estimator,
 )
+from observers.kernel import FilterKernel, FilterState
 
 __all__ = [
     "EKF",
@@ -26,6 +29,9 @@ __all__ = [
     "AugmentedTuning",
     "EstimatedStateWrapper",
     "Estimator",
+    "FilterKernel",
+    "FilterState",
+    "KalmanEstimator",
     "KalmanTuning",
     "SlidingModeTuning",
     "make_estimated_env",

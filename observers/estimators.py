@@ -1,4 +1,5 @@
-"""The estimators: thin Python wrappers over the compiled filter step of :mod:`observers.core`.
+"""The estimators: Python wrappers over their compiled :class:`~observers.kernel.FilterKernel`
+(the EKF family's arithmetic is :mod:`observers.core`).
 
 All share one interface (docs/api.md): ``Estimator(params=SMAArmParams(), dt=0.01, **tuning)``,
 ``reset(x0=None, P0=None)``, ``step(voltage, measured_angle) -> [θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` and the
@@ -31,6 +32,17 @@ from typing import Any, ClassVar
 import numpy as np
 
 from observers import core
+from observers.kernel import (
+    EVENT_BAD_INPUT,
+    EVENT_GATED,
+    EVENT_NONE,
+    EVENT_REINIT,
+    N_ESTIMATE,
+    N_STD,
+    FilterKernel,
+    FilterState,
+    compiled,
+)
 from sma_gym.env import real_array
 from sma_gym.params import SMAArmParams, as_params
 
@@ -41,6 +53,7 @@ __all__ = [
     "ESTIMATORS",
     "AugmentedEKF",
     "Estimator",
+    "KalmanEstimator",
     "KalmanTuning",
     "SlidingModeTuning",
     "make_estimator",
@@ -48,7 +61,7 @@ __all__ = [
 
 EULER_STEP_MAX = 1e-3  # s: the longest Euler sub-step used by default (stability bound ≈ 15 ms)
 # The Euler prediction may amplify a mode of the model's linearisation by at most this factor
-# per control interval: the measurement update absorbs that much (on the study, 1.2 diverged).
+# per control interval: the measurement update absorbs that much (on the study 1.33 costs 20° of θ̂).
 EULER_GROWTH_MAX = 1.1
 # The most of the whole transformation (Δξ = 1) that d̂ may claim in one interval, rho·dt.
 SLIDING_STEP_MAX = 0.2
@@ -106,9 +119,10 @@ class KalmanTuning:
       dt = 0.01 s, doubled while the rule below fails). The estimator refuses (``ValueError``)
       sub-steps whose prediction amplifies a mode of its model, linearised at the cold
       equilibrium, by more than ``EULER_GROWTH_MAX`` = 1.1 per interval
-      (:meth:`Estimator.euler_growth`): forward Euler is unstable on the wire–arm mode
-      (ω_n ≈ 61 rad/s, ζ ≈ 0.47) beyond a 15 ms sub-step, and on the study a growth of 1.2 per
-      interval diverged (θ̂ ≈ 1e106° at one 30 ms sub-step);
+      (:meth:`KalmanEstimator.euler_growth`): forward Euler is unstable on the wire–arm mode
+      (ω_n ≈ 61 rad/s, ζ ≈ 0.47) beyond a 15 ms sub-step; on the study one Euler sub-step per
+      interval loses θ̂ by 20° at a growth of 1.33 (24 ms) and by 50–80° from 1.5 (28–30 ms,
+      most innovations gated);
     - ``gate``: innovations beyond ``gate`` standard deviations √(P_θθ + R) are not used (0: off;
       the default 100 leaves room for the ≈ 28 σ innovations at the end of a 5 V pulse);
     - ``max_rejections``: that many gated steps in a row restart the filter from the measurement.
@@ -150,9 +164,9 @@ class SlidingModeTuning(KalmanTuning):
     ρ decides stability. Held over an interval, d̂ claims ρ·dt of the whole transformation
     (ξ from 1 to 0) and moves σ̂ by up to |Ω| ρ dt (22 MPa at the defaults); the wire's fastest
     transformation, at 5 V, is ≈ 1.5 s⁻¹. The estimator refuses ρ·dt > ``SLIDING_STEP_MAX`` =
-    0.2 (ρ ≤ 20 s⁻¹ at dt = 10 ms) with ``ValueError``: on the study the θ̂ error grows in
-    proportion to ρ once ρ·dt passes ≈ 0.06 (gated innovations, flagged) and reaches the arm's
-    whole stroke (≈ 70°) near 0.4 (ρ = 1e9: θ̂ off by 1e9°). ε > 0 is free: a tiny ε (bang-bang
+    0.2 (ρ ≤ 20 s⁻¹ at dt = 10 ms) with ``ValueError``: on the study the θ̂ error grows with ρ
+    once ρ·dt passes ≈ 0.06 (gated innovations, flagged: 19° at 0.2) and reaches the arm's whole
+    stroke (≈ 70°) near 0.6 (ρ = 1e9: θ̂ off by 3e8°). ε > 0 is free: a tiny ε (bang-bang
     d̂) costs accuracy, not stability."""
 
     rho: float = 2.0
@@ -174,12 +188,22 @@ class AugmentedTuning(KalmanTuning):
     N_STATES: ClassVar[int] = 5
 
 
-class Estimator:
-    """Common machinery; subclasses set ``TUNING`` (the dataclass) and ``NAME``."""
+def _cold_state(params: SMAArmParams, n: int) -> np.ndarray:
+    """The cold equilibrium [θ, ω, T, σ (Pa)] of ``params``, padded with zeros to n states (SI)."""
+    x = np.zeros(n)
+    x[:4] = params.cold_state()[:4]
+    return x
 
-    TUNING: ClassVar[type[KalmanTuning]] = KalmanTuning
-    NAME: ClassVar[str] = ""
-    USES_UNKNOWN_INPUT: ClassVar[bool] = False
+
+class Estimator:
+    """Common machinery of every estimator, built on its :class:`~observers.kernel.FilterKernel`.
+
+    A subclass sets ``TUNING`` (a frozen dataclass of its tuning keywords) and implements
+    :meth:`make_kernel`; it may override :meth:`default_covariance` (SI). Register it in
+    ``observers.ESTIMATORS`` to use it in ``SMAArmEstimated-v0`` and its vector env.
+    """
+
+    TUNING: ClassVar[type] = KalmanTuning
 
     def __init__(
         self,
@@ -198,88 +222,31 @@ class Estimator:
                 f"unknown {type(self).__name__} tuning keyword(s) {unknown}; expected {sorted(names)}"
             )
         self.tuning = self.TUNING(**tuning)
-        t = self.tuning
-        self.n_states = t.N_STATES
-        self._p = self.params.core_vector()
-        self._scale = np.ones(self.n_states)
-        self._scale[3] = core.SIGMA_SCALE
-        self.n_substeps = self._stable_substeps(t.n_substeps)
-        self._check_sliding_mode(getattr(t, "rho", 0.0))
-        x0 = self.default_initial_state()
-        self._cfg = core.make_config(
-            self.n_states,
-            self.dt,
-            self.n_substeps,
-            t.R,
-            getattr(t, "rho", 0.0),
-            getattr(t, "epsilon", 1.0),
-            t.gate,
-            t.max_rejections,
-            np.asarray(t.Q) / self._scale**2,
-            np.asarray(t.P0) / self._scale**2,
-            x0 / self._scale,
-            self.params.V_max,
-        )
-        self._x = np.zeros(self.n_states)
-        self._P = np.zeros((self.n_states, self.n_states))
-        self._mem = np.zeros(core.N_MEM)
-        self.last_event = core.EVENT_NONE
+        self.kernel = self.make_kernel()
+        self.n_states = self.kernel.n_states
+        self.state = FilterState.zeros(self.kernel)
+        self._compiled = compiled(self.kernel)
+        # looked up once: `advance` and `estimate` are called every control step
+        self._filter = (self.state.x, self.state.P, self.state.memory)
+        self._constants = self.kernel.constants
+        self.last_event = EVENT_NONE
         self.reset()
 
-    def euler_growth(self, n_substeps: int) -> float:
-        """How much one control interval of the Euler prediction, ``n_substeps`` sub-steps of
-        h = dt / n_substeps, amplifies the fastest-growing mode of the model linearised at its
-        cold equilibrium: max |eig(I + h A)| ** n_substeps (≤ 1: stable)."""
-        F = np.zeros((self.n_states, self.n_states))
-        core.model_jacobian(self.default_initial_state() / self._scale, self.dt / n_substeps, self._p, F)
-        log_growth = n_substeps * math.log(max(float(np.abs(np.linalg.eigvals(F)).max()), 1e-300))
-        return math.exp(log_growth) if log_growth < 700.0 else math.inf
+    def make_kernel(self) -> FilterKernel:
+        """The compiled step, estimate and constants of this estimator (called once, in __init__)."""
+        raise NotImplementedError(f"{type(self).__name__} must implement make_kernel")
 
-    def _stable_substeps(self, requested: int | None) -> int:
-        """``requested`` if its Euler growth is at most EULER_GROWTH_MAX, else ValueError; None:
-        the first of ⌈dt / EULER_STEP_MAX⌉ and its doublings (up to 64×) that is."""
-        default = max(1, math.ceil(self.dt / EULER_STEP_MAX - 1e-9))
-        n = requested or default
-        if n > MAX_SUBSTEPS:
-            name = "n_substeps" if requested else f"dt={self.dt} s (⌈dt / {EULER_STEP_MAX} s⌉ sub-steps)"
-            raise ValueError(f"{name}: at most {MAX_SUBSTEPS} Euler sub-steps per control interval, got {n}")
-        while requested is None and self.euler_growth(n) > EULER_GROWTH_MAX and n < 64 * default:
-            n *= 2
-        growth = self.euler_growth(n)
-        if growth <= EULER_GROWTH_MAX:
-            return n
-        enough = n
-        while self.euler_growth(enough) > EULER_GROWTH_MAX and enough < 2**20:
-            enough *= 2
-        raise ValueError(
-            f"n_substeps={n} at dt={self.dt} s: the Euler prediction (sub-steps of {self.dt / n:.3g} s) "
-            f"amplifies a mode of the observer's model by {growth:.4g} per control interval "
-            f"(max |eig(I + h A)|^n_substeps at the cold equilibrium); above {EULER_GROWTH_MAX} the "
-            f"estimate diverges: use more sub-steps (n_substeps={enough} gives "
-            f"{self.euler_growth(enough):.4g}), a shorter dt or more damping (params b, c_s)"
-        )
-
-    def _check_sliding_mode(self, rho: float) -> None:
-        """Refuse a sliding-mode bound that lets d̂ claim more than SLIDING_STEP_MAX of the whole
-        transformation in one control interval (``rho · dt``)."""
-        if rho * self.dt > SLIDING_STEP_MAX:
-            kick = abs(self.params.Omega) * rho * self.dt / 1e6
-            raise ValueError(
-                f"rho={rho} 1/s at dt={self.dt} s lets d̂ claim rho·dt = {rho * self.dt:.3g} of the whole "
-                f"transformation in one control interval (σ̂ moved by up to |Omega|·rho·dt = {kick:.3g} MPa); "
-                f"it must be at most {SLIDING_STEP_MAX} (rho <= {SLIDING_STEP_MAX / self.dt:.4g} 1/s at this "
-                "dt): beyond it the sliding mode chatters and the estimate is lost"
-            )
-
-    # ------------------------------------------------------------------------------------
     def default_initial_state(self) -> np.ndarray:
-        """The cold equilibrium of the observer's own parameters ([θ, ω, T, σ(, 0)], SI)."""
-        x = self.params.cold_state()[:4]
-        return np.append(x, 0.0) if self.n_states == 5 else x
+        """The cold equilibrium of the observer's own parameters ([θ, ω, T, σ(, 0 …)], SI)."""
+        return _cold_state(self.params, self.n_states)
+
+    def default_covariance(self) -> np.ndarray:
+        """The covariance a reset starts with (n×n SI): diag of the tuning's ``P0``."""
+        return np.diag(np.asarray(self.tuning.P0, dtype=np.float64))
 
     def reset(self, x0: Sequence[float] | None = None, P0: np.ndarray | None = None) -> np.ndarray:
         """Restart at ``x0`` (SI ``[θ, ω, T, σ]``; default the cold equilibrium of the observer's
-        params) with covariance ``P0`` (n×n SI; default the tuning's diagonal ``P0``), d̂ = 0.
+        params) with covariance ``P0`` (n×n SI; default :meth:`default_covariance`), d̂ = 0.
         Returns the estimate."""
         x = self.default_initial_state()
         if x0 is not None:
@@ -288,7 +255,7 @@ class Estimator:
                 raise ValueError(f"x0 must be 4 finite numbers [θ, ω, T, σ (Pa)], got {x0!r}")
             x[: v.shape[0]] = v
         if P0 is None:
-            P = np.diag(np.asarray(self.tuning.P0))
+            P = self.default_covariance()
         else:
             P = real_array(P0, "P0", "a finite symmetric positive definite matrix (SI)").copy()
             n = self.n_states
@@ -299,10 +266,11 @@ class Estimator:
             root = np.sqrt(np.diag(P))
             if np.linalg.eigvalsh(P / root[:, None] / root[None, :]).min() <= 0:
                 raise ValueError("P0 must be positive definite")
-        self._x[:] = x / self._scale
-        self._P[:] = P / np.outer(self._scale, self._scale)
-        self._mem[:] = 0.0
-        self.last_event = core.EVENT_NONE
+        scale = self.kernel.state_scale
+        self.state.x[:] = x / scale
+        self.state.P[:] = P / np.outer(scale, scale)
+        self.state.memory[:] = 0.0
+        self.last_event = EVENT_NONE
         return self.estimate
 
     def step(self, voltage: float, measured_angle: float) -> np.ndarray:
@@ -312,21 +280,28 @@ class Estimator:
         supply clips its action (the model heats with V², so −5 V would act as +5 V). Each input
         is a real number or a one-element numeric array: others raise ``TypeError``, a non-finite
         voltage or angle ``ValueError`` (the estimate is left as it was)."""
-        self.advance(voltage, measured_angle)
-        return self.estimate
+        V, y = _input("voltage", voltage), _input("measured_angle", measured_angle)
+        x, P, memory = self._filter
+        event, estimate = self._compiled.step_and_estimate(x, P, memory, y, V, self._constants)
+        self._record(event, voltage, measured_angle)
+        return estimate
 
     def advance(self, voltage: float, measured_angle: float) -> int:
         """:meth:`step` without building the estimate array: returns the event code
-        (``core.EVENT_NONE``, ``EVENT_GATED`` or ``EVENT_REINIT``)."""
+        (``EVENT_NONE``, ``EVENT_GATED`` or ``EVENT_REINIT`` of :mod:`observers.kernel`)."""
         V, y = _input("voltage", voltage), _input("measured_angle", measured_angle)
-        event = core.filter_step(self._x, self._P, self._mem, y, V, self._cfg, self._p)
-        if event == core.EVENT_BAD_INPUT:
+        x, P, memory = self._filter
+        event = self.kernel.step(x, P, memory, y, V, self._constants)
+        self._record(event, voltage, measured_angle)
+        return event
+
+    def _record(self, event: int, voltage: Any, measured_angle: Any) -> None:
+        if event == EVENT_BAD_INPUT:
             raise ValueError(
                 f"measured_angle and voltage must be finite, got measured_angle={measured_angle!r}, "
                 f"voltage={voltage!r}"
             )
         self.last_event = event
-        return event
 
     def run(self, voltages: np.ndarray, measurements: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`step` over whole sequences in one compiled loop, from the present state.
@@ -341,9 +316,10 @@ class Estimator:
             raise ValueError(
                 f"voltages and measurements must be 1-D of one length, got {Vs.shape}, {ys.shape}"
             )
-        est, std = np.zeros((len(ys), 5)), np.zeros((len(ys), 4))
+        est, std = np.zeros((len(ys), N_ESTIMATE)), np.zeros((len(ys), N_STD))
         events = np.zeros(len(ys), dtype=np.int64)
-        done = core.run_filter(self._x, self._P, self._mem, ys, Vs, self._cfg, self._p, est, std, events)
+        x, P, memory = self._filter
+        done = self._compiled.run_filter(x, P, memory, ys, Vs, self._constants, est, std, events)
         if done < len(ys):
             raise ValueError(
                 f"measurements[{done}]={ys[done]!r} and voltages[{done}]={Vs[done]!r} must be finite"
@@ -355,39 +331,125 @@ class Estimator:
     @property
     def P(self) -> np.ndarray:
         """Covariance of [θ̂, ω̂, T̂, σ̂] (4×4, SI: rad, rad/s, °C, Pa)."""
-        s = self._scale[:4]
-        return self._P[:4, :4] * np.outer(s, s)
+        s = self.kernel.state_scale[:4]
+        return self.state.P[:4, :4] * np.outer(s, s)
 
-    @property
-    def P_full(self) -> np.ndarray:
-        """The whole n×n covariance (SI; n = 5 for the augmented EKF)."""
-        return self._P * np.outer(self._scale, self._scale)
+    def estimate_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """New ``(estimate (5,), estimate_std (4,))`` arrays of the present state (SI)."""
+        x, P, memory = self._filter
+        return self._compiled.estimate_arrays(x, P, memory, self._constants)
 
     @property
     def estimate(self) -> np.ndarray:
         """The present ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` (a new array)."""
-        return core.estimate_arrays(self._x, self._P, self._mem)[0]
+        return self.estimate_arrays()[0]
 
     @property
     def estimate_std(self) -> np.ndarray:
         """√diag P (4, SI; a new array)."""
-        return core.estimate_arrays(self._x, self._P, self._mem)[1]
+        return self.estimate_arrays()[1]
 
     @property
     def gated(self) -> bool:
         """The last innovation was outside the gate and not used."""
-        return self.last_event == core.EVENT_GATED
+        return self.last_event == EVENT_GATED
 
     @property
     def reinitialised(self) -> bool:
         """The last step restarted the filter from the measurement."""
-        return self.last_event == core.EVENT_REINIT
+        return self.last_event == EVENT_REINIT
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dt={self.dt}, {self.tuning})"
 
 
-class EKFUI(Estimator):
+class KalmanEstimator(Estimator):
+    """The EKF family (:mod:`observers.core`): Euler sub-steps checked for stability, the
+    sliding-mode bound checked, σ carried in MPa."""
+
+    TUNING: ClassVar[type[KalmanTuning]] = KalmanTuning
+    UNKNOWN_INPUT: ClassVar[int] = core.INPUT_NONE  # where d̂ comes from (observers.core.INPUT_*)
+
+    def make_kernel(self) -> FilterKernel:
+        t = self.tuning
+        n = t.N_STATES
+        model = self.params.plant_vector()
+        self.n_substeps = self._stable_substeps(t.n_substeps, n, model)
+        rho = getattr(t, "rho", 0.0)
+        self._check_sliding_mode(rho)
+        scale = core.state_scale(n)
+        constants = core.make_constants(
+            n,
+            self.UNKNOWN_INPUT,
+            self.dt,
+            self.n_substeps,
+            t.R,
+            rho,
+            getattr(t, "epsilon", 1.0),
+            t.gate,
+            t.max_rejections,
+            np.asarray(t.Q) / scale**2,
+            np.asarray(t.P0) / scale**2,
+            _cold_state(self.params, n) / scale,
+            model,
+            self.params.V_max,
+        )
+        return FilterKernel(core.filter_step, core.write_estimate, constants, n, core.N_MEMORY, scale)
+
+    def euler_growth(self, n_substeps: int) -> float:
+        """How much one control interval of the Euler prediction, ``n_substeps`` sub-steps of
+        h = dt / n_substeps, amplifies the fastest-growing mode of the model linearised at its
+        cold equilibrium: max |eig(I + h A)| ** n_substeps (≤ 1: stable)."""
+        return self._euler_growth(n_substeps, self.tuning.N_STATES, self.params.plant_vector())
+
+    def _euler_growth(self, n_substeps: int, n: int, model: np.ndarray) -> float:
+        F = np.zeros((n, n))
+        core.euler_matrix(_cold_state(self.params, n) / core.state_scale(n), self.dt / n_substeps, model, F)
+        log_growth = n_substeps * math.log(max(float(np.abs(np.linalg.eigvals(F)).max()), 1e-300))
+        return math.exp(log_growth) if log_growth < 700.0 else math.inf
+
+    def _stable_substeps(self, requested: int | None, n_states: int, model: np.ndarray) -> int:
+        """``requested`` if its Euler growth is at most EULER_GROWTH_MAX, else ValueError; None:
+        the first of ⌈dt / EULER_STEP_MAX⌉ and its doublings (up to 64×) that is."""
+
+        def growth_of(k: int) -> float:
+            return self._euler_growth(k, n_states, model)
+
+        default = max(1, math.ceil(self.dt / EULER_STEP_MAX - 1e-9))
+        n = requested or default
+        if n > MAX_SUBSTEPS:
+            name = "n_substeps" if requested else f"dt={self.dt} s (⌈dt / {EULER_STEP_MAX} s⌉ sub-steps)"
+            raise ValueError(f"{name}: at most {MAX_SUBSTEPS} Euler sub-steps per control interval, got {n}")
+        while requested is None and growth_of(n) > EULER_GROWTH_MAX and n < 64 * default:
+            n *= 2
+        growth = growth_of(n)
+        if growth <= EULER_GROWTH_MAX:
+            return n
+        enough = n
+        while growth_of(enough) > EULER_GROWTH_MAX and enough < 2**20:
+            enough *= 2
+        raise ValueError(
+            f"n_substeps={n} at dt={self.dt} s: the Euler prediction (sub-steps of {self.dt / n:.3g} s) "
+            f"amplifies a mode of the observer's model by {growth:.4g} per control interval "
+            f"(max |eig(I + h A)|^n_substeps at the cold equilibrium); above {EULER_GROWTH_MAX} the "
+            f"estimate diverges: use more sub-steps (n_substeps={enough} gives "
+            f"{growth_of(enough):.4g}), a shorter dt or more damping (params b, c_s)"
+        )
+
+    def _check_sliding_mode(self, rho: float) -> None:
+        """Refuse a sliding-mode bound that lets d̂ claim more than SLIDING_STEP_MAX of the whole
+        transformation in one control interval (``rho · dt``)."""
+        if rho * self.dt > SLIDING_STEP_MAX:
+            kick = abs(self.params.Omega) * rho * self.dt / 1e6
+            raise ValueError(
+                f"rho={rho} 1/s at dt={self.dt} s lets d̂ claim rho·dt = {rho * self.dt:.3g} of the whole "
+                f"transformation in one control interval (σ̂ moved by up to |Omega|·rho·dt = {kick:.3g} MPa); "
+                f"it must be at most {SLIDING_STEP_MAX} (rho <= {SLIDING_STEP_MAX / self.dt:.4g} 1/s at this "
+                "dt): beyond it the sliding mode chatters and the estimate is lost"
+            )
+
+
+class EKFUI(KalmanEstimator):
     """The paper's EKF with sliding-mode unknown input (Quintanar-Guzmán et al., eqs. 5–13).
 
     Estimates ``[θ, ω, T, σ]`` from the angle alone with ξ̇ as the unknown input d through
@@ -397,23 +459,21 @@ class EKFUI(Estimator):
     """
 
     TUNING = SlidingModeTuning
-    NAME = "EKF-UI"
-    USES_UNKNOWN_INPUT = True
+    UNKNOWN_INPUT = core.INPUT_SLIDING
 
 
-class EKF(Estimator):
+class EKF(KalmanEstimator):
     """The same EKF with d̂ ≡ 0: the transformation is left to the process noise Q_σ."""
 
     TUNING = KalmanTuning
-    NAME = "EKF"
 
 
-class AugmentedEKF(Estimator):
+class AugmentedEKF(KalmanEstimator):
     """EKF on ``[θ, ω, T, σ, ξ̇]`` with ξ̇ a random walk (variance Q[4] per interval): the unknown
     input is estimated by the Kalman gain instead of a sliding-mode law. ``d̂`` = x̂[4]."""
 
     TUNING = AugmentedTuning
-    NAME = "AEKF"
+    UNKNOWN_INPUT = core.INPUT_STATE
 
 
 ESTIMATORS: dict[str, type[Estimator]] = {"ekf_ui": EKFUI, "ekf": EKF, "aekf": AugmentedEKF}

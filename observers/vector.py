@@ -1,9 +1,10 @@
 """Batched observers and the native vector version of `SMAArmEstimated-v0`.
 
-:class:`BatchedObserver` runs N copies of one estimator (EKF-UI, EKF or augmented EKF) in one
-numba call, ``prange`` over the filters, each step being :func:`observers.core.step_and_observe`
-— the scalar wrapper's own compiled step (filter step, then its observation), so a batched
-filter equals N scalar ones bit for bit.
+:class:`BatchedObserver` runs N copies of one estimator (any of ``observers.ESTIMATORS``) in one
+numba call, ``prange`` over the filters, each step being the estimator's
+:class:`~observers.kernel.FilterKernel` through :func:`observers.kernel.step_observe_into` — the
+scalar wrapper's own compiled step (filter step, then its observation), so a batched filter
+equals N scalar ones bit for bit.
 
 :class:`SMAArmEstimatedVectorEnv` is ``gym.make_vec("sma_gym:SMAArmEstimated-v0", num_envs=N,
 vectorization_mode="vector_entry_point")``: the native plant vector env
@@ -22,28 +23,37 @@ import numba
 import numpy as np
 from gymnasium.vector.utils import batch_space
 
-from observers import core
 from observers.estimators import Estimator
-from observers.wrapper import (
-    _HIGH,
-    _LOW,
-    _TO_OBS,
-    OBS_HIGH,
-    OBS_LOW,
-    OBSERVER_KEYWORDS,
-    EstimatedStateWrapper,
+from observers.kernel import (
+    EVENT_BAD_INPUT,
+    EVENT_GATED,
+    EVENT_NONE,
+    EVENT_REINIT,
+    N_ESTIMATE,
+    N_OBSERVATION,
+    N_STD,
+    SCALAR_TEMPLATES,
+    FilterState,
+    specialise,
+    step_observe_into,
+    write_observation,
 )
+from observers.wrapper import EstimatedStateWrapper, observer_keywords
 from sma_gym import physics
 from sma_gym.env import SMAArmEnv, real_array
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
 __all__ = [
+    "BATCH_TEMPLATES",
     "ESTIMATED_INFO_KEYS",
     "BatchedObserver",
     "SMAArmEstimatedVectorEnv",
     "filter_step_batch",
     "plant_and_filter_batch",
 ]
+
+# the arrays the fused kernel reads from the arguments of physics.step_batch, by position there
+PLANT_VOLTAGE, PLANT_ACTIVE, PLANT_FLAGS, PLANT_OBS = 2, 3, 15, 16
 
 ESTIMATED_INFO_KEYS = (
     *INFO_KEYS,
@@ -56,74 +66,94 @@ ESTIMATED_INFO_KEYS = (
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True)
-def _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events):
+def _observe_rows(estimate, rows, references, observations):
+    """The observations of the filters ``rows`` that all share ``estimate`` (a reset)."""
+    for k in range(rows.shape[0]):
+        write_observation(estimate, references[k], observations[rows[k]])
+
+
+# Templates compiled per estimator kernel by observers.kernel.specialise (names bound there).
+def _step_one(i, state, y, V, ref, active, constants, out, events):
     if active[i]:
-        ev, o, e, s = core.step_and_observe(x[i], P[i], mem[i], y[i], V[i], ref[i], cfg, p, low, high)
-        events[i] = ev
-        obs[i] = o
-        est[i] = e
-        std[i] = s
+        x, P, memory = state
+        observation, estimate, estimate_std = out
+        events[i] = step_observe_into(
+            x[i],
+            P[i],
+            memory[i],
+            y[i],
+            V[i],
+            ref[i],
+            constants,
+            (observation[i], estimate[i], estimate_std[i]),
+        )
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-def filter_step_batch(x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events):
-    """:func:`observers.core.step_and_observe` (the wrapper's compiled step: filter step, then
+def filter_step_batch(state, y, V, ref, active, constants, out, events):
+    """:func:`observers.kernel.step_observe_into` (the wrapper's compiled step: filter step, then
     the estimated-state observation) for every filter with ``active[i]``, over the cores.
 
-    Shapes: x (N, n), P (N, n, n), mem (N, N_MEM) in the filter's internal units; y (N,) rad,
-    V (N,) volts, ref (N,) rad, active (N,) bool; cfg, p, low, high shared by all filters;
-    float32 observations into obs (N, 6), SI estimates into est (N, 5) and std (N, 4), event
-    codes into events (N,) int64.
+    ``state`` = ``(x (N, n), P (N, n, n), memory (N, m))`` in the estimator's units; y (N,) rad,
+    V (N,) volts, ref (N,) rad, active (N,) bool; ``constants`` shared by all filters;
+    ``out`` = ``(observations (N, 6) float32, estimates (N, 5), estimate_stds (N, 4))`` SI;
+    event codes into events (N,) int64.
     """
-    for i in numba.prange(x.shape[0]):
-        _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events)
+    for i in numba.prange(y.shape[0]):
+        _step_one(i, state, y, V, ref, active, constants, out, events)
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True)
-def filter_step_batch_serial(x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events):
+def filter_step_batch_serial(state, y, V, ref, active, constants, out, events):
     """:func:`filter_step_batch` on one core (small batches)."""
-    for i in range(x.shape[0]):
-        _step_one(i, x, P, mem, y, V, ref, active, cfg, p, low, high, obs, est, std, events)
+    for i in range(y.shape[0]):
+        _step_one(i, state, y, V, ref, active, constants, out, events)
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True)
-def _plant_and_filter_one(i, plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events):
+def _plant_and_filter_one(i, plant, state, constants, out, events):
     physics.step_env(i, *plant)
-    active, V, flags, obs = plant[3], plant[2], plant[15], plant[16]
+    active, V, flags, obs = plant[PLANT_ACTIVE], plant[PLANT_VOLTAGE], plant[PLANT_FLAGS], plant[PLANT_OBS]
     if active[i] and flags[i, 0]:
-        ev, o, e, s = core.step_and_observe(
-            fx[i], fP[i], fmem[i], np.float64(obs[i, 0]), V[i], np.float64(obs[i, 1]), cfg, p, low, high
-        )
-        events[i] = ev
-        eobs[i] = o
-        est[i] = e
-        std[i] = s
+        x, P, memory = state
+        observation, estimate, estimate_std = out
+        events[i] = step_observe_into(
+            x[i], P[i], memory[i], np.float64(obs[i, 0]), V[i], np.float64(obs[i, 1]), constants,
+            (observation[i], estimate[i], estimate_std[i]),
+        )  # fmt: skip
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-def plant_and_filter_batch(plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events):
+def plant_and_filter_batch(plant, state, constants, out, events):
     """One step of every arm and then of its filter, in one parallel loop: per arm
     :func:`sma_gym.physics.step_env` (``plant``: the arguments of ``physics.step_batch`` as a
-    tuple) and :func:`observers.core.step_and_observe` on its new measurement (arrays as in
-    :func:`filter_step_batch`)."""
+    tuple) and :func:`observers.kernel.step_observe_into` on its new measurement (the other
+    arguments as in :func:`filter_step_batch`)."""
     for i in numba.prange(plant[0].shape[0]):
-        _plant_and_filter_one(i, plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events)
+        _plant_and_filter_one(i, plant, state, constants, out, events)
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True)
-def plant_and_filter_batch_serial(plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events):
+def plant_and_filter_batch_serial(plant, state, constants, out, events):
     """:func:`plant_and_filter_batch` on one core (small batches)."""
     for i in range(plant[0].shape[0]):
-        _plant_and_filter_one(i, plant, fx, fP, fmem, cfg, p, low, high, eobs, est, std, events)
+        _plant_and_filter_one(i, plant, state, constants, out, events)
+
+
+BATCH_TEMPLATES = {
+    **SCALAR_TEMPLATES,
+    "_step_one": (_step_one, {}),
+    "filter_step_batch": (filter_step_batch, {"parallel": True}),
+    "filter_step_batch_serial": (filter_step_batch_serial, {}),
+    "_plant_and_filter_one": (_plant_and_filter_one, {}),
+    "plant_and_filter_batch": (plant_and_filter_batch, {"parallel": True}),
+    "plant_and_filter_batch_serial": (plant_and_filter_batch_serial, {}),
+}
 
 
 class BatchedObserver:
     """N filters of one estimator's model and tuning, stepped together.
 
-    Built from a scalar :class:`~observers.estimators.Estimator` (its compiled configuration
-    and its initial guess are shared by all filters): ``BatchedObserver(EKFUI(params), 4096)``.
-    Besides the estimates it keeps each filter's observation of `SMAArmEstimated-v0`
-    (:attr:`observation`), built as :class:`~observers.wrapper.EstimatedStateWrapper` does.
+    Built from a scalar :class:`~observers.estimators.Estimator` through its
+    :class:`~observers.kernel.FilterKernel` (its compiled step and constants, shared by all
+    filters) and its initial guess: ``BatchedObserver(EKFUI(params), 4096)``. Besides the
+    estimates it keeps each filter's observation of `SMAArmEstimated-v0` (:attr:`observation`),
+    written by :func:`observers.kernel.write_observation` as in the wrapper.
     """
 
     def __init__(self, estimator: Estimator, num_filters: int) -> None:
@@ -131,27 +161,31 @@ class BatchedObserver:
             raise TypeError(f"estimator must be an observers Estimator, got {estimator!r}")
         if isinstance(num_filters, bool) or not isinstance(num_filters, (int, np.integer)) or num_filters < 1:
             raise ValueError(f"num_filters must be an integer >= 1, got {num_filters!r}")
-        n, m = int(num_filters), estimator.n_states
+        n = int(num_filters)
         self.estimator, self.num_filters = estimator, n
-        self._cfg, self._p = estimator._cfg, estimator._p
-        self._x = np.zeros((n, m))
-        self._P = np.zeros((n, m, m))
-        self._mem = np.zeros((n, core.N_MEM))
-        self._obs = np.zeros((n, 6), dtype=np.float32)
-        self._est = np.zeros((n, 5))
-        self._std = np.zeros((n, 4))
+        self.kernel = estimator.kernel
+        self.state = FilterState.zeros(self.kernel, (n,))
+        self._state_arrays = (self.state.x, self.state.P, self.state.memory)
+        self._out = (
+            np.zeros((n, N_OBSERVATION), dtype=np.float32),
+            np.zeros((n, N_ESTIMATE)),
+            np.zeros((n, N_STD)),
+        )
         self.events = np.zeros(n, dtype=np.int64)
-        self._kernel = filter_step_batch if n >= PARALLEL_MIN_ENVS else filter_step_batch_serial
+        functions = specialise(self.kernel, BATCH_TEMPLATES)
+        big = n >= PARALLEL_MIN_ENVS
+        self._batch = functions.filter_step_batch if big else functions.filter_step_batch_serial
+        self._fused = functions.plant_and_filter_batch if big else functions.plant_and_filter_batch_serial
         self.default_start = self.initial_state(None)
         self.reset(np.arange(n))
 
     def initial_state(self, x0: Sequence[float] | None) -> tuple[np.ndarray, ...]:
-        """The filter start (internal units) of the scalar estimator's ``reset(x0=x0)``:
-        ``(x, P, estimate, estimate_std)``; raises its ValueError for a bad ``x0``."""
+        """The filter start of the scalar estimator's ``reset(x0=x0)``: ``(x, P, memory,
+        estimate, estimate_std)``; raises its ValueError for a bad ``x0``."""
         e = self.estimator
         e.reset(x0=x0)
-        est, std = core.estimate_arrays(e._x, e._P, e._mem)
-        return e._x.copy(), e._P.copy(), est, std
+        est, std = e.estimate_arrays()
+        return e.state.x.copy(), e.state.P.copy(), e.state.memory.copy(), est, std
 
     def reset(
         self,
@@ -160,17 +194,16 @@ class BatchedObserver:
         start: tuple[np.ndarray, ...] | None = None,
     ) -> None:
         """Restart the filters ``rows`` at ``start`` (from :meth:`initial_state`; default the
-        estimator's own initial guess) with d̂ = 0; ``references`` (rad, one per row) complete
-        their observations, as the wrapper's reset builds them (default 0)."""
-        x, P, est, std = self.default_start if start is None else start
-        self._x[rows], self._P[rows], self._mem[rows] = x, P, 0.0
-        self._est[rows], self._std[rows], self.events[rows] = est, std, core.EVENT_NONE
-        n_rows = len(np.arange(self.num_filters)[rows])
-        ref = (
-            np.zeros((n_rows, 1)) if references is None else np.asarray(references, np.float64).reshape(-1, 1)
-        )
-        full = np.concatenate([np.broadcast_to(est * _TO_OBS, (len(ref), 5)), ref], axis=1)
-        self._obs[rows] = np.clip(full.astype(np.float32), OBS_LOW, OBS_HIGH)
+        estimator's own initial guess); ``references`` (rad, one per row) complete their
+        observations, as the wrapper's reset builds them (default 0)."""
+        x, P, memory, est, std = self.default_start if start is None else start
+        s = self.state
+        s.x[rows], s.P[rows], s.memory[rows] = x, P, memory
+        observations, estimates, stds = self._out
+        estimates[rows], stds[rows], self.events[rows] = est, std, EVENT_NONE
+        indices = np.arange(self.num_filters)[rows]
+        refs = np.zeros(len(indices)) if references is None else np.asarray(references, np.float64)
+        _observe_rows(est, indices, np.ascontiguousarray(refs.reshape(-1)), observations)
 
     def advance(
         self,
@@ -205,26 +238,31 @@ class BatchedObserver:
                 f"measured_angle and voltage of filter {i} must be finite, got measured_angle={y[i]!r}, "
                 f"voltage={V[i]!r}"
             )
-        self._kernel(
-            self._x, self._P, self._mem, y, V, ref, active, self._cfg, self._p, _LOW, _HIGH,
-            self._obs, self._est, self._std, self.events,
-        )  # fmt: skip
+        self._batch(self._state_arrays, y, V, ref, active, self.kernel.constants, self._out, self.events)
         return self.events
+
+    def advance_with_plant(self, plant: tuple) -> None:
+        """One step of every arm (``plant``: the arguments of ``physics.step_batch``) and then of
+        its filter on the arm's new measurement, for the arms the plant stepped."""
+        self._fused(plant, self._state_arrays, self.kernel.constants, self._out, self.events)
+        if (self.events == EVENT_BAD_INPUT).any():  # cannot happen: obs and voltages are finite
+            bad = np.flatnonzero(self.events < 0).tolist()
+            raise RuntimeError(f"observer input not finite at arms {bad}")
 
     @property
     def estimate(self) -> np.ndarray:
         """``[θ̂, ω̂, T̂, σ̂ (Pa), d̂]`` of every filter, (N, 5) SI (a copy)."""
-        return self._est.copy()
+        return self._out[1].copy()
 
     @property
     def estimate_std(self) -> np.ndarray:
         """√diag P of every filter, (N, 4) SI (a copy)."""
-        return self._std.copy()
+        return self._out[2].copy()
 
     @property
     def observation(self) -> np.ndarray:
         """The `SMAArmEstimated-v0` observations, (N, 6) float32 (a copy)."""
-        return self._obs.copy()
+        return self._out[0].copy()
 
 
 class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
@@ -239,15 +277,13 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
     """
 
     def __init__(self, num_envs: int, *args: Any, **kwargs: Any) -> None:
-        observer_kw = {key: kwargs.pop(key) for key in OBSERVER_KEYWORDS if key in kwargs}
+        observer_kw = {key: kwargs.pop(key) for key in observer_keywords() if key in kwargs}
         super().__init__(num_envs, *args, **kwargs)
         # The scalar wrapper validates the observer keywords and builds the estimator.
         env_kw = {k: v for k, v in kwargs.items() if k not in ("autoreset_mode", "max_episode_steps")}
         template = EstimatedStateWrapper(SMAArmEnv(**env_kw), **observer_kw)
         self.observer_name = template.observer_name
         self.observer = BatchedObserver(template.observer, self.num_envs)
-        big = self.num_envs >= PARALLEL_MIN_ENVS
-        self._fused = plant_and_filter_batch if big else plant_and_filter_batch_serial
         self.single_observation_space = template.observation_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._start: tuple[np.ndarray, ...] | None = None
@@ -266,13 +302,7 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
         self.observer.reset(rows, self._plant_observations(rows)[:, 1], self._start)
 
     def _advance_arms(self, active: np.ndarray) -> None:
-        o = self.observer
-        self._fused(
-            self._plant_args(active), o._x, o._P, o._mem, o._cfg, o._p, _LOW, _HIGH, o._obs, o._est, o._std,
-            o.events,
-        )  # fmt: skip
-        if (o.events == core.EVENT_BAD_INPUT).any():  # cannot happen: obs and voltages are finite
-            raise RuntimeError(f"observer input not finite at arms {np.flatnonzero(o.events < 0).tolist()}")
+        self.observer.advance_with_plant(self._plant_args(active))
 
     def _observations(self) -> np.ndarray:
         return self.observer.observation
@@ -283,8 +313,8 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
         info["estimate"] = self.observer.estimate
         info["estimate_std"] = self.observer.estimate_std
         info["measured_angle"] = self._plant_observations()[:, 0].astype(np.float64)
-        info["observer_gated"] = events == core.EVENT_GATED
-        info["observer_reset"] = events == core.EVENT_REINIT
+        info["observer_gated"] = events == EVENT_GATED
+        info["observer_reset"] = events == EVENT_REINIT
         for key in ESTIMATED_INFO_KEYS[len(INFO_KEYS) :]:
             info[f"_{key}"] = np.ones(self.num_envs, dtype=np.bool_)
         return info

@@ -23,25 +23,30 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from observers import core
+from observers import kernel
 from observers.estimators import ESTIMATORS, make_estimator
+from observers.kernel import EVENT_BAD_INPUT, EVENT_GATED, EVENT_NONE, EVENT_REINIT, OBS_HIGH, OBS_LOW
 from sma_gym.env import SMAArmEnv
 from sma_gym.params import SMAArmParams
 
-__all__ = ["OBSERVER_KEYWORDS", "OBS_HIGH", "OBS_LOW", "EstimatedStateWrapper", "make_estimated_env"]
+__all__ = [
+    "OBSERVER_KEYWORDS",
+    "OBS_HIGH",
+    "OBS_LOW",
+    "EstimatedStateWrapper",
+    "make_estimated_env",
+    "observer_keywords",
+]
 
-# bounds of [θ̂, ω̂, T̂, σ̂ (MPa), d̂, θ_ref]; the observation is clipped to them
-OBS_LOW = np.array([-np.pi, -100.0, -50.0, -1000.0, -100.0, -np.pi], dtype=np.float32)
-OBS_HIGH = np.array([np.pi, 100.0, 500.0, 1000.0, 100.0, np.pi], dtype=np.float32)
-_TO_OBS = np.array([1.0, 1.0, 1.0, 1e-6, 1.0])  # SI estimate -> observation units
-_LOW, _HIGH = OBS_LOW.astype(np.float64), OBS_HIGH.astype(np.float64)
 
-# the keywords that make_estimated_env passes to the wrapper: the observer's and every tuning field
-OBSERVER_KEYWORDS = (
-    "observer",
-    "observer_params",
-    *dict.fromkeys(f.name for est in ESTIMATORS.values() for f in dataclasses.fields(est.TUNING)),
-)
+def observer_keywords() -> tuple[str, ...]:
+    """The keywords that go to the observer rather than the env: ``observer``,
+    ``observer_params`` and every tuning field of the estimators registered now."""
+    tuning = (f.name for est in ESTIMATORS.values() for f in dataclasses.fields(est.TUNING))
+    return ("observer", "observer_params", *dict.fromkeys(tuning))
+
+
+OBSERVER_KEYWORDS = observer_keywords()  # those of the built-in estimators
 
 
 class EstimatedStateWrapper(gym.Wrapper):
@@ -50,7 +55,8 @@ class EstimatedStateWrapper(gym.Wrapper):
     env's measured θ), ``"observer_gated"`` (this step's innovation was outside the gate and not
     used) and ``"observer_reset"`` (the filter restarted from the measurement this step).
 
-    ``observer``: a name of ``observers.ESTIMATORS`` (``"ekf_ui"``, ``"ekf"``, ``"aekf"``);
+    ``observer``: a name of ``observers.ESTIMATORS`` (``"ekf_ui"``, ``"ekf"``, ``"aekf"`` or one
+    registered there);
     ``observer_params``: the observer's model (an ``SMAArmParams`` or a dict of overrides of the
     env's nominal ``params``; default the env's nominal params, even when the env randomises);
     ``**tuning``: the estimator's tuning keywords (Q, R, P0, rho, epsilon, n_substeps, gate,
@@ -83,44 +89,48 @@ class EstimatedStateWrapper(gym.Wrapper):
             )
         self.observer_name = observer
         self.observer = make_estimator(observer, params, base.dt, **tuning)
+        state, functions = self.observer.state, kernel.compiled(self.observer.kernel)
+        # the filter's arrays and compiled steps, looked up once (the step is on the hot path)
+        self._filter = (state.x, state.P, state.memory)
+        self._constants = self.observer.kernel.constants
+        self._step_and_observe = functions.step_and_observe
+        self._estimate_and_observe = functions.estimate_and_observe
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         options = dict(options) if options else {}
         x0 = options.pop("observer_state", None)
         obs, info = self.env.reset(seed=seed, options=options or None)
-        est = self.observer
-        est.reset(x0=x0)
-        estimate, std = core.estimate_arrays(est._x, est._P, est._mem)
-        observation = np.clip(np.append(estimate * _TO_OBS, obs[1]).astype(np.float32), OBS_LOW, OBS_HIGH)
-        return observation, self._add_info(info, obs, estimate, std, core.EVENT_NONE)
+        self.observer.reset(x0=x0)
+        x, P, memory = self._filter
+        observation, estimate, std = self._estimate_and_observe(x, P, memory, float(obs[1]), self._constants)
+        return observation, self._add_info(info, obs, estimate, std, EVENT_NONE)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        est = self.observer
-        event, observation, estimate, std = core.step_and_observe(
-            est._x, est._P, est._mem, float(obs[0]), info["voltage"], float(obs[1]), est._cfg, est._p,
-            _LOW, _HIGH,
-        )  # fmt: skip
-        if event == core.EVENT_BAD_INPUT:
+        x, P, memory = self._filter
+        event, observation, estimate, std = self._step_and_observe(
+            x, P, memory, obs, info["voltage"], self._constants
+        )
+        if event == EVENT_BAD_INPUT:
             raise ValueError(f"the measured angle must be finite, got {obs[0]!r}")
-        est.last_event = event
+        self.observer.last_event = event
         return observation, reward, terminated, truncated, self._add_info(info, obs, estimate, std, event)
 
     @staticmethod
     def _add_info(info: dict[str, Any], obs, estimate: np.ndarray, std: np.ndarray, event: int):
         info["estimate"] = estimate
         info["estimate_std"] = std
-        info["measured_angle"] = float(obs[0])
-        info["observer_gated"] = event == core.EVENT_GATED
-        info["observer_reset"] = event == core.EVENT_REINIT
+        info["measured_angle"] = obs.item(0)  # the float32 measurement as a Python float
+        info["observer_gated"] = event == EVENT_GATED
+        info["observer_reset"] = event == EVENT_REINIT
         return info
 
 
 def make_estimated_env(**kwargs: Any) -> EstimatedStateWrapper:
     """Entry point of ``SMAArmEstimated-v0``: ``SMAArmEnv(**env_kwargs)`` wrapped in
-    :class:`EstimatedStateWrapper` with the observer keywords (``OBSERVER_KEYWORDS``)."""
-    obs_kw = {k: kwargs.pop(k) for k in OBSERVER_KEYWORDS if k in kwargs}
+    :class:`EstimatedStateWrapper` with the observer keywords (:func:`observer_keywords`)."""
+    obs_kw = {k: kwargs.pop(k) for k in observer_keywords() if k in kwargs}
     return EstimatedStateWrapper(SMAArmEnv(**kwargs), **obs_kw)
 
 

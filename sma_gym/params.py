@@ -113,10 +113,14 @@ class SMAArmParams:
             "wire sizes representable", f"the wire's A r, m_w c_p or R underflows to 0 for {values}",
         )  # fmt: skip
         _require(
-            self.sigma_cold > 0, ("theta_cold", "theta_s0", "k_s", "m_load", "r_load", "g"), "sigma_cold > 0",
-            f"the wire must be in tension at the cold equilibrium: sigma_cold = (m_load g r_load cos "
-            f"theta_cold + k_s (theta_cold - theta_s0))/(A r) = {self.sigma_cold / 1e6:.4g} MPa, need > 0 "
-            f"(theta_cold={self.theta_cold}, theta_s0={self.theta_s0}, k_s={self.k_s}, m_load={self.m_load})",
+            0 < self.sigma_cold < math.inf,
+            ("theta_cold", "theta_s0", "k_s", "m_load", "r_load", "g", "d", "r"),
+            "sigma_cold > 0",
+            "the wire must be in tension at the cold equilibrium: sigma_cold = (m_load g r_load cos "
+            f"theta_cold + k_s (theta_cold - theta_s0))/(A r) = {self.sigma_cold / 1e6:.4g} MPa, "
+            "need > 0, finite "
+            f"(theta_cold={self.theta_cold}, theta_s0={self.theta_s0}, k_s={self.k_s}, m_load={self.m_load}, "
+            f"d={self.d}, r={self.r})",
         )  # fmt: skip
 
     def _order_rules(self) -> list[tuple[bool, tuple[str, ...], str, str]]:
@@ -177,7 +181,8 @@ class SMAArmParams:
 
     def holding_stress(self, theta: float) -> float:
         """Wire stress (Pa) that holds the arm still at θ (rad): the load torque over A r."""
-        return float(load_torque(theta, self.plant) / self.plant[SLOT.AREA_R])
+        # in Python floats: an overflow gives inf (refused by the checks), not a numpy warning
+        return float(load_torque(theta, self.plant)) / float(self.plant[SLOT.AREA_R])
 
     @property
     def sigma_cold(self) -> float:

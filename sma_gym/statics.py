@@ -45,7 +45,7 @@ MAX_HEATING = 1e6  # °C: a steady temperature further above T_amb is refused as
 STROKE_FIELDS = ("E", "Omega", "Theta", "l0", "r", "d", "m_load", "g", "r_load", "k_s", "theta_s0",
                  "theta_cold", "T_amb", "A_f", "C_A")  # fmt: skip
 # the fields of the fastest rate of temperature change V_max²/(R m_w c_p)
-HEATING_FIELDS = ("V_max", "r_e", "d", "rho", "c_p")
+HEATING_FIELDS = ("V_max", "r_e", "l0", "d", "rho", "c_p")
 STATE_SIGMA_TOL = 1e3  # Pa: how far a start state's σ may sit off the constitutive law (plus 1e-9 relative)
 
 

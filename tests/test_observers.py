@@ -12,6 +12,7 @@ import pytest
 
 import sma_gym  # noqa: F401  (registers the envs)
 from observers import EKF, EKFUI, AugmentedEKF, EstimatedStateWrapper, core, make_estimator
+from observers.kernel import EVENT_NONE, compiled
 from observers.study import (
     STUDY_ROWS,
     StudyConfig,
@@ -24,6 +25,7 @@ from observers.study import (
 )
 from sma_gym import SMAArmParams
 from sma_gym.env import SMAArmEnv
+from sma_gym.model import SLOT
 from sma_gym.statics import constitutive_stress
 
 UI, PLAIN = "EKF-UI (paper)", "EKF (d̂ ≡ 0, same Q)"
@@ -96,30 +98,44 @@ def test_d_correlation_detects_unrelated_signals():
 
 # --- filter arithmetic -------------------------------------------------------------------------
 def test_jacobian_matches_finite_differences():
-    p = SMAArmParams().core_vector()
+    p = SMAArmParams().plant_vector()
     h = 1e-3
-    x = np.array([0.1, 0.3, 70.0, 130.0])  # internal units: σ in MPa
+    x = np.array([0.1, 0.3, 70.0, 130.0, -0.2])  # scaled: σ in MPa, then d (1/s)
 
     def euler(z):
-        r = core.model_rates(z[0], z[1], z[2], z[3], 1.1, p)
-        return z + h * np.array(r)
+        r = core.scaled_rates(z[0], z[1], z[2], z[3], 1.1, p)
+        unknown_input = p[SLOT.TRANSFORMATION] * z[4] / core.SIGMA_SCALE
+        return z + h * np.array([r[0], r[1], r[2], r[3] + unknown_input, 0.0])
 
-    F = np.zeros((4, 4))
-    core.model_jacobian(x, h, p, F)
-    for j in range(4):
-        dz = np.zeros(4)
+    F = np.zeros((5, 5))
+    core.euler_matrix(x, h, p, F)
+    for j in range(5):
+        dz = np.zeros(5)
         dz[j] = 1e-6 * max(1.0, abs(x[j]))
         col = (euler(x + dz) - euler(x - dz)) / (2 * dz[j])
         np.testing.assert_allclose(F[:, j], col, rtol=1e-6, atol=1e-9)
 
 
+def test_a_slack_wire_pulls_nothing_in_the_observers_model():
+    """σ̂ < 0: the plant's slack clamp, so ω̇ is that of σ = 0 and ∂ω̇/∂σ vanishes."""
+    p = SMAArmParams().plant_vector()
+    slack = core.scaled_rates(0.1, 0.3, 40.0, -50.0, 1.0, p)
+    unloaded = core.scaled_rates(0.1, 0.3, 40.0, 0.0, 1.0, p)
+    assert slack[1] == unloaded[1] and slack[3] == unloaded[3]
+    F = np.zeros((4, 4))
+    core.euler_matrix(np.array([0.1, 0.3, 40.0, -50.0]), 1e-3, p, F)
+    assert F[1, 3] == 0.0
+    core.euler_matrix(np.array([0.1, 0.3, 40.0, 50.0]), 1e-3, p, F)
+    assert F[1, 3] > 0.0
+
+
 def test_single_euler_step_is_unstable_at_long_periods_so_the_filter_substeps():
-    p = SMAArmParams().core_vector()
-    x = SMAArmParams().cold_state()[:4] / np.array([1, 1, 1, core.SIGMA_SCALE])
+    p = SMAArmParams().plant_vector()
+    x = SMAArmParams().cold_state()[:4] / core.state_scale(4)
     F = np.zeros((4, 4))
 
     def mechanical_mode(h):  # |λ| of the complex pair (the wire–arm mode, ω_n ≈ 61 rad/s)
-        core.model_jacobian(x, h, p, F)
+        core.euler_matrix(x, h, p, F)
         lam = np.linalg.eigvals(F)
         return np.abs(lam[np.abs(lam.imag) > 0]).max()
 
@@ -157,7 +173,8 @@ def test_covariance_stays_symmetric_positive_definite_over_1e5_steps(cls, random
     est = cls()
     n = est.n_states
     covs = np.zeros((len(ys), n, n))
-    flagged = core.run_filter_covariances(est._x, est._P, est._mem, ys, volts, est._cfg, est._p, covs)
+    s, k = est.state, est.kernel
+    flagged = compiled(k).run_filter_covariances(s.x, s.P, s.memory, ys, volts, k.constants, covs)
     assert flagged == 0  # no gating and no re-initialisation (which would reset P to P0)
     np.testing.assert_array_equal(covs, np.swapaxes(covs, 1, 2))
     d = np.sqrt(np.einsum("kii->ki", covs))
@@ -335,18 +352,32 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
 
 @pytest.mark.parametrize("n", [4, 5])
 def test_sparse_covariance_propagation_equals_dense_F_P_Ft(n):
-    p = SMAArmParams().core_vector()
+    p = SMAArmParams().plant_vector()
     rng = np.random.default_rng(n)
     x = np.array([0.1, 0.3, 70.0, 130.0, -0.2][:n])
     L = rng.standard_normal((n, n))
     P = L @ L.T + n * np.eye(n)
     q = rng.uniform(0.0, 1.0, n)
-    cfg = core.make_config(n, 1e-3, 1, 1e-6, 0.0, 1.0, 0.0, 5, q, np.ones(n), x)
+    settings, counts, _ = core.make_constants(
+        n,
+        core.INPUT_STATE if n == 5 else core.INPUT_NONE,
+        1e-3,
+        1,
+        1e-6,
+        0.0,
+        1.0,
+        0.0,
+        5,
+        q,
+        np.ones(n),
+        x,
+        p,
+    )
     F = np.zeros((n, n))
-    core.model_jacobian(x, 1e-3, p, F)
+    core.euler_matrix(x, 1e-3, p, F)
     expected = F @ P @ F.T + np.diag(q)
     x1, P1 = x.copy(), P.copy()
-    core.predict(x1, P1, 0.0, 1.2, cfg, p)
+    core.predict(x1, P1, 0.0, 1.2, settings, counts, p)
     np.testing.assert_allclose(P1, expected, rtol=1e-12, atol=1e-12)
 
 
@@ -386,7 +417,7 @@ def test_voltage_outside_the_supply_range_is_clipped_as_the_env_does(cls):
     a, b = cls(), cls()
     a.step(1e6, -0.35)  # once a silent re-initialisation (the prediction overflowed)
     b.step(5.0, -0.35)
-    assert a.last_event == core.EVENT_NONE
+    assert a.last_event == EVENT_NONE
     for _ in range(60):  # −5 V would heat like +5 V in the V² model
         a.step(-5.0, -0.35)
         b.step(0.0, -0.35)
@@ -467,10 +498,10 @@ def test_the_refused_tunings_do_diverge(monkeypatch):
         out = EKFUI(dt=dt, **tuning).run(tr.voltage, tr.measured)["estimate"]
         return float(np.degrees(np.abs(out[:, 0] - tr.state[:, 0])).max())
 
-    assert max_theta_error_deg(0.01, rho=20.0) < 60.0  # rho·dt = 0.2: degraded, inside the stroke
-    assert max_theta_error_deg(0.01, rho=100.0) > 150.0  # rho·dt = 1: beyond the arm's whole stroke
+    assert max_theta_error_deg(0.01, rho=20.0) < 30.0  # rho·dt = 0.2: degraded, inside the stroke
+    assert max_theta_error_deg(0.01, rho=100.0) > 100.0  # rho·dt = 1: beyond the arm's whole stroke (≈ 70°)
     assert max_theta_error_deg(0.03, n_substeps=2) < 5.0
-    assert max_theta_error_deg(0.03, n_substeps=1) > 1e6  # growth 1.62 per interval
+    assert max_theta_error_deg(0.03, n_substeps=1) > 30.0  # growth 1.62 per interval: the arm is lost
 
 
 def test_estimated_envs_pass_the_over_stress_flag_through():
@@ -483,3 +514,31 @@ def test_estimated_envs_pass_the_over_stress_flag_through():
         *_, vector_info = vec.step(np.full((2, 1), 5.0, dtype=np.float32))
     assert info["over_stress"] is True and info["state"][2] < 120.0
     assert vector_info["over_stress"].all() and vector_info["_over_stress"].all()
+
+
+def test_estimation_metrics_on_hand_made_errors():
+    """Known errors in, known figures out: RMSE and max over t > skip only, in deg, rad/s, °C, MPa."""
+    from observers.study import Trajectory
+
+    n, dt = 1000, 0.01
+    t = np.arange(1, n + 1) * dt  # 0.01 … 10 s; skip = 5 s leaves the 500 samples after 5 s
+    truth = np.tile([0.1, 0.0, 25.0, 100e6, 0.0], (n, 1))
+    xi_rate = np.sin(t)
+    error = np.zeros((n, 4))
+    error[:, 0] = 0.01  # rad: 0.01 · 180/π = 0.5729578 °
+    error[:, 1] = np.where(np.arange(n) % 2, 0.2, -0.2)  # rad/s: RMSE 0.2
+    error[:, 2] = np.where(t > 5.0, 3.0, 100.0)  # °C: the 100 °C before the skip must not count
+    error[:, 3] = np.where(np.arange(n) % 2, 3e6, -4e6)  # Pa: RMSE √((9 + 16)/2) = 3.5355339 MPa, max 4
+    estimate = np.column_stack([truth[:, :4] + error, xi_rate])  # d̂ = ξ̇: correlation 1
+    event = np.zeros(n, dtype=np.int64)
+    event[[600, 700]] = 1
+    trajectory = Trajectory(t, np.zeros(n), truth[:, 0], truth, xi_rate)
+    m = estimation_metrics({"estimate": estimate, "event": event}, trajectory, StudyConfig(skip=5.0, dt=dt))
+    assert m["theta_deg"] == pytest.approx(0.5729578, rel=1e-6)
+    assert m["omega"] == pytest.approx(0.2, rel=1e-12)
+    assert m["T"] == pytest.approx(3.0, rel=1e-12) and m["T_max"] == pytest.approx(3.0, rel=1e-12)
+    assert m["sigma_MPa"] == pytest.approx(3.5355339, rel=1e-6)
+    assert m["sigma_MPa_max"] == pytest.approx(4.0, rel=1e-12)
+    assert m["theta_deg_max"] == pytest.approx(0.5729578, rel=1e-6)
+    assert m["d_corr"] == pytest.approx(1.0, abs=1e-3)
+    assert m["events"] == 2 and m["finite"]

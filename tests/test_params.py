@@ -49,7 +49,7 @@ def test_every_field_is_documented_with_a_unit():
         ({"Omega": 1e9}, "Omega"),
         ({"E": float("inf")}, "finite"),
         ({"J": "heavy"}, "real number"),
-        ({"theta_s0": 5.0}, r"tension .* = -402.7 MPa, need > 0 \(theta_cold=-0.35, theta_s0=5.0"),
+        ({"theta_s0": 5.0}, r"tension .* = -402.7 MPa, need > 0, finite \(theta_cold=-0.35, theta_s0=5.0"),
         ({"T_amb": -300.0}, r"T_amb must be above absolute zero \(-273.15 °C\), got -300.0"),
         ({"T_amb": 45.0}, "T_amb must be below M_f and A_s0.*T_amb=45.0, M_f=42.0"),
         ({"T_amb": 70.0}, "T_amb must be below M_f and A_s0"),
