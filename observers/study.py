@@ -19,14 +19,14 @@ from sma_gym.params import SMAArmParams, as_params
 
 __all__ = [
     "INITIAL_OFFSET",
-    "MISMATCH_FIELDS",
     "PROFILES",
+    "STUDY_MISMATCH_FIELDS",
     "STUDY_P0",
     "STUDY_ROWS",
     "TRANSFORMATION",
     "StudyConfig",
     "StudyResult",
-    "Trajectory",
+    "StudyRun",
     "d_correlation",
     "estimation_metrics",
     "mismatch_params",
@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 INITIAL_OFFSET = np.array([0.02, 0.0, 3.0, 5e6])  # observer start minus truth: rad, rad/s, °C, Pa
-MISMATCH_FIELDS = ("h0", "k_s", "m_load")
+STUDY_MISMATCH_FIELDS = ("h0", "k_s", "m_load")
 # the study's initial covariance per estimator (SI, as KalmanTuning.P0): its T̂ starts 3 °C off the
 # truth, so P0_T = 1 °C² (the package default, 1e-4 °C², is for a start at the known cold equilibrium)
 STUDY_P0 = {
@@ -94,7 +94,7 @@ TRANSFORMATION = StudyConfig(profile="transformation", seconds=20.0, skip=0.0, o
 
 
 @dataclass(frozen=True)
-class Trajectory:
+class StudyRun:
     """One simulated run: times (N,), voltage V[k] applied over (t[k-1], t[k]], measured angle,
     true state [θ, ω, T, σ, ξ] (N, 5) and true mean ξ̇ (N,), k = 1..N (after each step)."""
 
@@ -108,7 +108,7 @@ class Trajectory:
 
 def simulate_plant(
     params: SMAArmParams | Mapping[str, Any] | None = None, config: StudyConfig = StudyConfig()
-) -> Trajectory:
+) -> StudyRun:
     """Drive `SMAArmEnv` with the config's voltage profile (over-temperature termination off)."""
     from sma_gym.env import SMAArmEnv
 
@@ -134,12 +134,12 @@ def simulate_plant(
         state[k] = info["state"]
         xi_rate[k] = info["martensite_rate"]
     volts = volts.astype(np.float32).astype(np.float64)  # what the env applied
-    return Trajectory(t, volts, measured, state, xi_rate, params)
+    return StudyRun(t, volts, measured, state, xi_rate, params)
 
 
 def run_estimator(
     estimator: Estimator | str,
-    trajectory: Trajectory,
+    trajectory: StudyRun,
     observer_params: SMAArmParams | Mapping[str, Any] | None = None,
     offset: np.ndarray = INITIAL_OFFSET,
     **tuning: Any,
@@ -176,7 +176,7 @@ def d_correlation(d_hat: np.ndarray, xi_rate: np.ndarray, window_steps: int) -> 
 
 
 def estimation_metrics(
-    result: Mapping[str, np.ndarray], trajectory: Trajectory, config: StudyConfig = StudyConfig()
+    result: Mapping[str, np.ndarray], trajectory: StudyRun, config: StudyConfig = StudyConfig()
 ) -> dict[str, float]:
     """RMSE over t > ``skip`` of θ (deg), ω (rad/s), T (°C), σ (MPa); max |error| of the same;
     d̂–ξ̇ correlation; number of gated/re-initialised steps."""
@@ -205,7 +205,7 @@ def estimation_metrics(
 def mismatch_params(factor: float, base: SMAArmParams | None = None) -> SMAArmParams:
     """``base`` with h0, k_s and m_load multiplied by ``factor`` (the plant of the mismatch runs)."""
     base = SMAArmParams() if base is None else base
-    return base.replace(**{name: getattr(base, name) * factor for name in MISMATCH_FIELDS})
+    return base.replace(**{name: getattr(base, name) * factor for name in STUDY_MISMATCH_FIELDS})
 
 
 # name in the tables -> (estimator, tuning overrides)
@@ -225,10 +225,10 @@ class StudyResult:
     (plant factor -> trajectory, per-row output and metrics)."""
 
     config: StudyConfig
-    nominal: Trajectory
+    nominal: StudyRun
     outputs: dict[str, dict[str, np.ndarray]]
     metrics: dict[str, dict[str, float]]
-    mismatch: dict[float, Trajectory]
+    mismatch: dict[float, StudyRun]
     mismatch_outputs: dict[float, dict[str, dict[str, np.ndarray]]]
     mismatch_metrics: dict[float, dict[str, dict[str, float]]]
 

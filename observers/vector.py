@@ -10,7 +10,7 @@ equals N scalar ones bit for bit.
 vectorization_mode="vector_entry_point")``: the native plant vector env
 (:class:`sma_gym.vector_env.SMAArmVectorEnv`) with a batched observer in place of N
 :class:`~observers.wrapper.EstimatedStateWrapper`; one parallel loop steps each arm
-(:func:`sma_gym.physics.step_env`) and then its filter on the new measurement. It equals a
+(:func:`sma_gym.env_kernel.step_env`) and then its filter on the new measurement. It equals a
 ``SyncVectorEnv`` of ``SMAArmEstimated-v0`` step by step, across autoresets.
 """
 
@@ -39,7 +39,7 @@ from observers.kernel import (
     write_observation,
 )
 from observers.wrapper import EstimatedStateWrapper, observer_keywords
-from sma_gym import physics
+from sma_gym import env_kernel
 from sma_gym.env import SMAArmEnv, real_array
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
@@ -52,8 +52,9 @@ __all__ = [
     "plant_and_filter_batch",
 ]
 
-# the arrays the fused kernel reads from the arguments of physics.step_batch, by position there
-PLANT_VOLTAGE, PLANT_ACTIVE, PLANT_FLAGS, PLANT_OBS = 2, 3, 15, 16
+# the arrays the fused kernel reads from the arguments of env_kernel.step_batch, by their positions there
+PLANT_VOLTAGE, PLANT_ACTIVE = env_kernel.STEP_ARG.voltage, env_kernel.STEP_ARG.active
+PLANT_FLAGS, PLANT_OBS = env_kernel.STEP_ARG.step_flags, env_kernel.STEP_ARG.observations
 
 ESTIMATED_INFO_KEYS = (
     *INFO_KEYS,
@@ -109,7 +110,7 @@ def filter_step_batch_serial(state, y, V, ref, active, constants, out, events):
 
 
 def _plant_and_filter_one(i, plant, state, constants, out, events):
-    physics.step_env(i, *plant)
+    env_kernel.step_env(i, *plant)
     active, V, flags, obs = plant[PLANT_ACTIVE], plant[PLANT_VOLTAGE], plant[PLANT_FLAGS], plant[PLANT_OBS]
     if active[i] and flags[i, 0]:
         x, P, memory = state
@@ -122,7 +123,7 @@ def _plant_and_filter_one(i, plant, state, constants, out, events):
 
 def plant_and_filter_batch(plant, state, constants, out, events):
     """One step of every arm and then of its filter, in one parallel loop: per arm
-    :func:`sma_gym.physics.step_env` (``plant``: the arguments of ``physics.step_batch`` as a
+    :func:`sma_gym.env_kernel.step_env` (``plant``: the arguments of ``env_kernel.step_batch`` as a
     tuple) and :func:`observers.kernel.step_observe_into` on its new measurement (the other
     arguments as in :func:`filter_step_batch`)."""
     for i in numba.prange(plant[0].shape[0]):
@@ -242,7 +243,7 @@ class BatchedObserver:
         return self.events
 
     def advance_with_plant(self, plant: tuple) -> None:
-        """One step of every arm (``plant``: the arguments of ``physics.step_batch``) and then of
+        """One step of every arm (``plant``: the arguments of ``env_kernel.step_batch``) and then of
         its filter on the arm's new measurement, for the arms the plant stepped."""
         self._fused(plant, self._state_arrays, self.kernel.constants, self._out, self.events)
         if (self.events == EVENT_BAD_INPUT).any():  # cannot happen: obs and voltages are finite

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import sys
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -13,15 +14,23 @@ import numpy as np
 from gymnasium import spaces
 
 from sma_gym import physics
+from sma_gym.env_kernel import (
+    NOISE_CHUNK,
+    WEIGHT,
+    fill_noise,
+    observation_of,
+    reference_index,
+    refill_noise,
+    step_flags,
+)
 from sma_gym.params import SMAArmParams, as_params
 from sma_gym.randomization import check_randomize, draw_params, episode_plant
-from sma_gym.rewards import RewardWeights, as_reward_weights, step_reward
+from sma_gym.rewards import RewardWeights, as_reward_weights, reward_value
 from sma_gym.statics import check_state, reachable_range
 from sma_gym.tasks import DEFAULT_EPISODE_STEPS, TASKS, Reference, make_reference
 
 __all__ = ["EnvSettings", "Episode", "SMAArmEnv", "new_episode"]
 
-NOISE_CHUNK = 256  # measurement noise is drawn in blocks of this many steps
 REFERENCE_MARGIN_RAD = 0.05
 MAX_SUBSTEPS = 1_000_000  # RK4 steps per control step (≈ 0.1 s of compute)
 MAX_EPISODE_STEPS = 10_000_000  # an episode's reference table is 8 bytes a step (80 MB here)
@@ -359,6 +368,7 @@ class SMAArmEnv(gym.Env):
         self.task, self.episode_seconds, self.max_steps = s.task, s.episode_seconds, s.max_steps
         self.measurement_noise_std, self.randomize = s.measurement_noise_std, s.randomize
         self.reward_weights = s.reward_weights
+        self._reward_terms = tuple(getattr(s.reward_weights, name) for name in WEIGHT._fields)
         self.terminate_on_over_temperature = s.terminate_on_over_temperature
         self.render_mode = s.render_mode
 
@@ -372,12 +382,13 @@ class SMAArmEnv(gym.Env):
         self._x = self.params.cold_state()
         self._mem = physics.initial_memories(self._x, self._core)
         self._noise_rng: np.random.Generator | None = None
-        self._noise = np.zeros(NOISE_CHUNK)
+        self._noise = np.zeros(2 * NOISE_CHUNK)  # two blocks of draws (sma_gym.env_kernel)
         self._k = 0
         self._reference = Reference.constant(self.params.theta_cold)
         self._ref_values = np.zeros(1)
         self._task_seed: int | None = None
         self._limit: int | None = s.max_steps  # the step this env truncates at (None: TimeLimit's)
+        self._truncate_at = s.max_steps  # _limit, or sys.maxsize where it is None
         self._voltage = 0.0
         self._xi_rate = 0.0
 
@@ -405,6 +416,8 @@ class SMAArmEnv(gym.Env):
         self._x, self._mem = episode.state, episode.memories
         self._reference, self._ref_values = episode.reference, episode.ref_values
         self._noise_rng, self._task_seed = episode.noise_rng, episode.task_seed
+        fill_noise(self._noise, self._noise_rng)
+        self._truncate_at = sys.maxsize if self._limit is None else self._limit
         self._k = 0
         self._voltage = 0.0
         self._xi_rate = 0.0
@@ -416,18 +429,20 @@ class SMAArmEnv(gym.Env):
             raise RuntimeError("SMAArmEnv.step() called before reset(); call reset() first")
         voltage = self._applied_voltage(action)
         self._voltage = voltage
-        self._xi_rate = physics.advance(self._x, self._mem, voltage, self.n_substeps, self.sim_dt, self._core)
-        self._k += 1
-        x = self._x
-        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])):
+        x, p = self._x, self.episode_params
+        self._xi_rate = physics.advance(x, self._mem, voltage, self.n_substeps, self.sim_dt, self._core)
+        self._k = k = self._k + 1
+        finite, terminated, truncated = step_flags(
+            x, k, p.T_max, self._truncate_at, self.terminate_on_over_temperature
+        )
+        if not finite:
             raise RuntimeError(f"the plant state became non-finite: {x!r} after V={voltage}")
-        p = self.episode_params
-        over = x[2] > p.T_max
-        terminated = bool(over and self.terminate_on_over_temperature)
-        truncated = self._limit is not None and self._k >= self._limit
+        if k % NOISE_CHUNK == 0:
+            refill_noise(self._noise, self._noise_rng, k)
+        terminated = bool(terminated)
         ref = self._reference_now()
         error = x[0] - ref
-        reward = step_reward(error, voltage, x[2], terminated, self.reward_weights, p.V_max, p.T_max)
+        reward = reward_value(error, voltage, x[2], terminated, *self._reward_terms, p.V_max, p.T_max)
         return self._observation(ref), reward, terminated, truncated, self._info(ref)
 
     # ------------------------------------------------------------------------------------
@@ -445,12 +460,6 @@ class SMAArmEnv(gym.Env):
                 f"action must be a finite voltage in [0, {self.episode_params.V_max}] V, got {v}"
             )
         return min(max(v, 0.0), self.episode_params.V_max)
-
-    def _measurement_noise(self) -> float:
-        i = self._k % NOISE_CHUNK
-        if i == 0:
-            self._noise = self._noise_rng.standard_normal(NOISE_CHUNK)
-        return self.measurement_noise_std * self._noise[i]
 
     def _own_limit(self, first_reset: bool) -> int | None:
         """The step this env truncates at: its episode length, or None when gym.make built it
@@ -479,7 +488,7 @@ class SMAArmEnv(gym.Env):
             if self._limit is None:
                 self._extend_reference(k)
             else:
-                k = len(self._ref_values) - 1
+                k = reference_index(k, len(self._ref_values) - 1)
         return float(self._ref_values[k])
 
     def _extend_reference(self, k: int) -> None:
@@ -496,20 +505,19 @@ class SMAArmEnv(gym.Env):
         self._ref_values = self._reference(np.arange(steps + 1) * self.dt)
 
     def _observation(self, ref: float) -> np.ndarray:
-        theta = self._x[0] + self._measurement_noise()
-        # Clipping to [-π, π] before the float32 cast gives the same float32 as clipping after.
-        pi = math.pi
-        return np.array([min(max(theta, -pi), pi), min(max(ref, -pi), pi)], dtype=np.float32)
+        measured = observation_of(self._x[0], self._noise, self._k, self.measurement_noise_std, ref)
+        return np.array(measured, dtype=np.float32)
 
     def _info(self, ref: float) -> dict[str, Any]:
+        x, p = self._x, self.episode_params
         return {
-            "state": self._x.copy(),
+            "state": x.copy(),
             "martensite_rate": self._xi_rate,
             "reference": ref,
             "voltage": self._voltage,
             "time": self._k * self.dt,
-            "over_temperature": bool(self._x[2] > self.episode_params.T_max),
-            "over_stress": bool(self._x[3] > self.episode_params.sigma_max),
+            "over_temperature": bool(x[2] > p.T_max),
+            "over_stress": bool(x[3] > p.sigma_max),
         }
 
     def render(self):

@@ -1,11 +1,10 @@
-"""The plant integrator of the SMA arm and the batched kernels of the vector env (docs/model.md §2).
+"""The plant integrator of the SMA arm (docs/model.md §2).
 
 The equations are :mod:`sma_gym.model` (state layout ``STATE``, plant vector ``SLOT``, rates,
-Jacobian); this module integrates them: :func:`rk4_step` and :func:`advance` on one arm, then the
-vector env's kernels. Every function is compiled by numba (``cache=True``) and reads the
-parameters from the plant vector of :meth:`SMAArmParams.plant_vector`, so the scalar env and the
-batched env run one implementation. ``NUMBA_DISABLE_JIT=1`` runs the same
-code as Python.
+Jacobian); this module integrates them on one arm: :func:`rk4_step` and :func:`advance`, which
+the env step (:mod:`sma_gym.env_kernel`) runs for the scalar and the vector env alike. Every
+function is compiled by numba (``cache=True``) and reads the parameters from the plant vector of
+:meth:`SMAArmParams.plant_vector`. ``NUMBA_DISABLE_JIT=1`` runs the same code as Python.
 
 The two Liang–Rogers ``memories`` are ``[ξ_M, ξ_A]`` (fraction when the present heating / cooling
 began).
@@ -13,15 +12,12 @@ began).
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
 from sma_gym.model import (
     COOLING,
     HEATING,
-    N_PLANT,
     NO_BRANCH,
     SLOT,
     STATE,
@@ -30,13 +26,11 @@ from sma_gym.model import (
     rebase_memories,
     select_branch,
 )
-from sma_gym.rewards import reward_value
 
 __all__ = [
     "COOLING",
     "HEATING",
     "NO_BRANCH",
-    "N_CORE",
     "advance",
     "heat_rate",
     "initial_memories",
@@ -44,18 +38,7 @@ __all__ = [
     "rebase_memories",
     "rk4_step",
     "select_branch",
-    "step_batch",
-    "step_batch_serial",
-    "step_env",
 ]
-
-N_CORE = N_PLANT  # the plant vector's length under the vector env's name
-# The plant-vector slots under their flat names, as observers/core.py imports them (Ω is OMEGA there).
-INV_HEAT_CAP, INV_R, SURFACE, H0, H2, T_AMB = (SLOT.INV_HEAT_CAP, SLOT.INV_R, SLOT.SURFACE, SLOT.H0, SLOT.H2,
-                                               SLOT.T_AMB)  # fmt: skip
-E_MOD, OMEGA, THETA_TH, R_OVER_L0 = SLOT.E_MOD, SLOT.TRANSFORMATION, SLOT.THETA_TH, SLOT.R_OVER_L0
-INV_J, DAMPING, GRAVITY_MOMENT = SLOT.INV_J, SLOT.DAMPING, SLOT.GRAVITY_MOMENT
-K_S, THETA_S0, AREA_R = SLOT.K_S, SLOT.THETA_S0, SLOT.AREA_R
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 _jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
@@ -112,90 +95,3 @@ def initial_memories(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.array(
         rebase_memories(float(x[STATE.TEMPERATURE]), float(x[STATE.STRESS]), float(x[STATE.MARTENSITE]), p)
     )
-
-
-# Batched kernels of the vector env -------------------------------------------------------------
-# Reward weights, in the order of `sma_gym.rewards.reward_value`.
-W_TRACKING, W_SCALE, W_POWER, W_OVER_T, W_BAND, W_TERMINATION = 0, 1, 2, 3, 4, 5
-N_WEIGHTS = 6
-
-_reward_value = _jit(reward_value)
-
-
-@_jit
-def observe_env(i, x, noise, k, ref_values, limits, noise_std, obs, ref_now):
-    """The scalar env's observation of arm ``i`` at its step ``k[i]``, into ``obs[i]`` (float32
-    ``[θ + noise_std·w, θ_ref]`` clipped to [−π, π]) and ``ref_now[i]`` (θ_ref, rad, float64).
-
-    ``noise[i]`` holds two blocks of NOISE_CHUNK standard normal draws: step k reads draw
-    k mod NOISE_CHUNK of block (k // NOISE_CHUNK) mod 2 (the caller refills the other block).
-    Clipping before the float32 cast gives the same float32 as the scalar env's clip after it.
-    """
-    chunk = noise.shape[1] // 2
-    kk = k[i]
-    theta = x[i, 0] + noise_std * noise[i, ((kk // chunk) % 2) * chunk + kk % chunk]
-    ref = ref_values[i, min(kk, int(limits[i, 2]))]
-    ref_now[i] = ref
-    obs[i, 0] = min(max(theta, -math.pi), math.pi)
-    obs[i, 1] = min(max(ref, -math.pi), math.pi)
-
-
-@_jit
-def observe_rows(rows, x, noise, k, ref_values, limits, noise_std, obs, ref_now):
-    """:func:`observe_env` for the arms ``rows`` (after resets)."""
-    for i in rows:
-        observe_env(i, x, noise, k, ref_values, limits, noise_std, obs, ref_now)
-
-
-@_jit
-def step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std, out,
-             flags, obs, ref_now):  # fmt: skip
-    """Step arm ``i`` of a batch by one control period, in place (the body of `step_batch`).
-
-    Runs the scalar :func:`advance` on row i, then the env's bookkeeping: step counter ``k``,
-    ``out[i] = [mean ξ̇ (1/s), reward]``, ``flags[i] = [finite, terminated, truncated]`` and the
-    observation (:func:`observe_env`). Rows with ``active[i]`` False are left alone (flags
-    [True, False, False]). ``limits[i] = [V_max (V), T_max (°C), max_steps]``.
-    """
-    if not active[i]:
-        flags[i, 0], flags[i, 1], flags[i, 2] = True, False, False
-        return
-    xi = x[i]
-    out[i, 0] = advance(xi, mem[i], V[i], n_sub, h, core[i])
-    k[i] += 1
-    t_max = limits[i, 1]
-    max_steps = int(limits[i, 2])
-    finite = math.isfinite(xi[0]) and math.isfinite(xi[1]) and math.isfinite(xi[2]) and math.isfinite(xi[3])
-    terminated = finite and xi[2] > t_max and terminate
-    error = xi[0] - ref_values[i, min(k[i], max_steps)]
-    out[i, 1] = _reward_value(
-        error, V[i], xi[2], terminated, w[W_TRACKING], w[W_SCALE], w[W_POWER], w[W_OVER_T],
-        w[W_BAND], w[W_TERMINATION], limits[i, 0], t_max,
-    )  # fmt: skip
-    flags[i, 0] = finite
-    flags[i, 1] = terminated
-    flags[i, 2] = k[i] >= max_steps
-    observe_env(i, x, noise, k, ref_values, limits, noise_std, obs, ref_now)
-
-
-@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-def step_batch(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std, out,
-               flags, obs, ref_now):  # fmt: skip
-    """:func:`step_env` for every arm of the batch, spread over the cores (``numba.prange``).
-
-    Shapes: x (N, 5), mem (N, 2), V (N,) volts, active (N,) bool, core (N, N_CORE), limits (N, 3),
-    ref_values (N, max_steps + 1) rad, k (N,) int64, w (N_WEIGHTS,), noise (N, 2 NOISE_CHUNK),
-    out (N, 2), flags (N, 3) bool, obs (N, 2) float32, ref_now (N,).
-    """
-    for i in numba.prange(x.shape[0]):
-        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std,
-                 out, flags, obs, ref_now)  # fmt: skip
-
-
-@_jit
-def step_batch_serial(x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise,
-                      noise_std, out, flags, obs, ref_now):  # fmt: skip
-    """:func:`step_batch` on one core: cheaper for small batches (no thread start-up)."""
-    for i in range(x.shape[0]):
-        step_env(i, x, mem, V, active, n_sub, h, core, limits, ref_values, k, w, terminate, noise, noise_std,
-                 out, flags, obs, ref_now)  # fmt: skip

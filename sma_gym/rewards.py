@@ -63,7 +63,7 @@ def reward_value(
     error, voltage, temperature, terminated, tracking, scale, power, over_temperature, band, termination,
     v_max, t_max,
 ):  # fmt: skip
-    """:func:`step_reward` on plain floats: pure Python that `sma_gym.physics` also compiles with
+    """:func:`step_reward` on plain floats: pure Python that `sma_gym.env_kernel` also compiles with
     numba for the vector env, so both envs run one implementation of the reward."""
     track = 1.0 - min(abs(error) / scale, 1.0)
     heat = min(max((temperature - t_max + band) / band, 0.0), 1.0)

@@ -3,10 +3,10 @@
 ``gym.make_vec("sma_gym:SMAArm-v0", num_envs=N, vectorization_mode="vector_entry_point")``
 builds a :class:`SMAArmVectorEnv`. Arm i behaves exactly like a scalar `SMAArmEnv` with the
 same keywords reset with seed ``seed + i``: the episode set-up is the scalar env's own
-(:func:`sma_gym.env.new_episode`), the step runs the same compiled physics
-(:func:`sma_gym.physics.step_batch` calls :func:`sma_gym.physics.advance` per arm) and the same
-reward, so observations, rewards and infos are bit-identical to a ``SyncVectorEnv`` of scalar
-envs, across autoresets and with randomised parameters.
+(:func:`sma_gym.env.new_episode`) and the step runs the same physics and step rules
+(:func:`sma_gym.env_kernel.step_batch`: per arm :func:`sma_gym.physics.advance`, then the rules
+that `SMAArmEnv` calls as Python), so observations, rewards and infos are bit-identical to a
+``SyncVectorEnv`` of scalar envs, across autoresets and with randomised parameters.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from sma_gym import physics
-from sma_gym.env import NOISE_CHUNK, REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode, real_array
+from sma_gym import env_kernel, physics
+from sma_gym.env import REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode, real_array
 from sma_gym.statics import reachable_range
 
 __all__ = ["PARALLEL_MIN_ENVS", "SMAArmVectorEnv"]
@@ -33,6 +33,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 PARALLEL_MIN_ENVS = 64  # below this many arms one core is faster than starting the thread pool
 MAX_REFERENCE_BYTES = 4 * 2**30  # the arms' reference tables: num_envs × (episode steps + 1) float64
+
+LIMIT, OUTPUT, FLAG = env_kernel.EPISODE_LIMIT, env_kernel.STEP_OUTPUT, env_kernel.STEP_FLAG
 
 INFO_KEYS = ("state", "martensite_rate", "reference", "voltage", "time", "over_temperature", "over_stress")
 
@@ -104,33 +106,34 @@ class SMAArmVectorEnv(VectorEnv):
         self._base_core = s.params.core_vector()
         self._base_reachable = reachable_range(s.params, REFERENCE_MARGIN_RAD)
         w = s.reward_weights
-        self._weights = np.array(
-            [w.tracking, w.tracking_scale, w.power, w.over_temperature, w.warning_band, w.termination]
-        )
+        self._weights = np.array([getattr(w, name) for name in env_kernel.WEIGHT._fields])
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
         self.episode_params = [s.params] * n
         self._x = np.tile(s.params.cold_state(), (n, 1))
         self._mem = np.tile(physics.initial_memories(self._x[0], self._base_core), (n, 1))
         self._core = np.tile(self._base_core, (n, 1))
-        self._limits = np.tile([s.params.V_max, s.params.T_max, float(s.max_steps)], (n, 1))
+        self._episode_limits = np.zeros((n, len(LIMIT)))  # per arm: V_max (V), T_max (°C), max_steps
+        self._episode_limits[:, LIMIT.v_max] = s.params.V_max
+        self._episode_limits[:, LIMIT.t_max] = s.params.T_max
+        self._episode_limits[:, LIMIT.max_steps] = s.max_steps
         self._sigma_max = np.full(n, s.params.sigma_max)  # Pa, of each arm's episode (info["over_stress"])
         self._ref_values = np.zeros((n, s.max_steps + 1))
         self._noise_rngs: list[np.random.Generator | None] = [None] * n
-        self._noise = np.zeros((n, 2 * NOISE_CHUNK))  # two blocks: see physics.observe_env
+        self._noise = np.zeros((n, 2 * env_kernel.NOISE_CHUNK))  # two blocks: see sma_gym.env_kernel
         self._obs = np.zeros((n, 2), dtype=np.float32)  # the observations of the present step
         self._ref_now = np.zeros(n)  # θ_ref of the present step (rad)
         self._k = np.zeros(n, dtype=np.int64)
         self._voltage = np.zeros(n)
-        self._out = np.zeros((n, 2))  # [mean ξ̇, reward]
-        self._flags = np.zeros((n, 3), dtype=np.bool_)  # [finite, terminated, truncated]
+        self._step_outputs = np.zeros((n, len(OUTPUT)))  # OUTPUT columns: mean ξ̇ (1/s), reward
+        self._step_flags = np.zeros((n, len(FLAG)), dtype=np.bool_)  # FLAG: finite, terminated, truncated
         self._ended = np.zeros(n, dtype=np.bool_)  # the episode of arm i is over
         self._started = np.zeros(n, dtype=np.bool_)  # arm i has had a first reset
         self._all_started = False
         self._rows = np.arange(n)
         self._everyone = np.ones(n, dtype=np.bool_)  # read-only: the kernels' mask when all step
         self._no_one = np.zeros(n, dtype=np.bool_)  # read-only
-        self._kernel = physics.step_batch if n >= PARALLEL_MIN_ENVS else physics.step_batch_serial
+        self._kernel = env_kernel.step_batch if n >= PARALLEL_MIN_ENVS else env_kernel.step_batch_serial
 
     # ------------------------------------------------------------------------------------
     @property
@@ -199,16 +202,16 @@ class SMAArmVectorEnv(VectorEnv):
         ep = new_episode(self.settings, self._rng(i), self._base_core, self._base_reachable, options)
         self.episode_params[i] = ep.params
         self._core[i] = ep.core
-        self._limits[i, :2] = ep.params.V_max, ep.params.T_max
+        self._episode_limits[i, LIMIT.v_max] = ep.params.V_max
+        self._episode_limits[i, LIMIT.t_max] = ep.params.T_max
         self._sigma_max[i] = ep.params.sigma_max
         self._x[i], self._mem[i] = ep.state, ep.memories
         self._ref_values[i] = ep.ref_values
         self._noise_rngs[i] = ep.noise_rng
-        self._noise[i, :NOISE_CHUNK] = ep.noise_rng.standard_normal(NOISE_CHUNK)
-        self._noise[i, NOISE_CHUNK:] = ep.noise_rng.standard_normal(NOISE_CHUNK)
+        env_kernel.fill_noise(self._noise[i], ep.noise_rng)
         self._k[i] = 0
         self._voltage[i] = 0.0
-        self._out[i] = 0.0
+        self._step_outputs[i] = 0.0
         self._ended[i] = False
         self._started[i] = True
 
@@ -233,14 +236,15 @@ class SMAArmVectorEnv(VectorEnv):
             restart, active = self._no_one, self._everyone
             self._voltage[:] = voltage
         self._advance_arms(active)
-        if not self._flags[:, 0].all():
-            i = int(np.flatnonzero(~self._flags[:, 0])[0])
+        finite = self._step_flags[:, FLAG.finite]
+        if not finite.all():
+            i = int(np.flatnonzero(~finite)[0])
             raise RuntimeError(
                 f"the plant state of arm {i} became non-finite: {self._x[i]!r} after V={self._voltage[i]}"
             )
-        reward = self._out[:, 1].copy()
-        terminated = self._flags[:, 1].copy()
-        truncated = self._flags[:, 2].copy()
+        reward = self._step_outputs[:, OUTPUT.reward].copy()
+        terminated = self._step_flags[:, FLAG.terminated].copy()
+        truncated = self._step_flags[:, FLAG.truncated].copy()
         ended = terminated | truncated
         self._refresh_noise(active)
 
@@ -276,13 +280,16 @@ class SMAArmVectorEnv(VectorEnv):
         """Hook for subclasses: the arms ``rows`` have just started a new episode."""
 
     def _plant_args(self, active: np.ndarray) -> tuple:
-        """The arguments of :func:`sma_gym.physics.step_batch` for one step of the arms ``active``."""
-        return (
-            self._x, self._mem, self._voltage, active, self.n_substeps, self.sim_dt, self._core,
-            self._limits, self._ref_values, self._k, self._weights,
-            self.settings.terminate_on_over_temperature, self._noise, self.settings.measurement_noise_std,
-            self._out, self._flags, self._obs, self._ref_now,
-        )  # fmt: skip
+        """The arguments of :func:`sma_gym.env_kernel.step_batch` for one step of the arms ``active``
+        (a plain tuple in the order of ``env_kernel.StepArgs``)."""
+        return tuple(env_kernel.StepArgs(
+            state=self._x, memories=self._mem, voltage=self._voltage, active=active,
+            n_substeps=self.n_substeps, sim_dt=self.sim_dt, plant=self._core,
+            episode_limits=self._episode_limits, ref_values=self._ref_values, step=self._k,
+            weights=self._weights, terminate=self.settings.terminate_on_over_temperature, noise=self._noise,
+            noise_std=self.settings.measurement_noise_std, step_outputs=self._step_outputs,
+            step_flags=self._step_flags, observations=self._obs, ref_now=self._ref_now,
+        ))  # fmt: skip
 
     def _advance_arms(self, active: np.ndarray) -> None:
         """Move the arms of ``active`` one control period (subclasses add to the same kernel)."""
@@ -303,21 +310,20 @@ class SMAArmVectorEnv(VectorEnv):
                 f"action of arm {i} must be a finite voltage in [0, {self.episode_params[i].V_max}] V, "
                 f"got {v[i]}"
             )
-        return np.minimum(np.maximum(v, 0.0), self._limits[:, 0])
+        return np.minimum(np.maximum(v, 0.0), self._episode_limits[:, LIMIT.v_max])
 
     def _refresh_noise(self, stepped: np.ndarray) -> None:
         """Refill, for every stepped arm that has just entered a new noise block, the other block
         with the next NOISE_CHUNK draws of its noise stream (the block after this one)."""
-        due = stepped & (self._k % NOISE_CHUNK == 0)
+        due = stepped & (self._k % env_kernel.NOISE_CHUNK == 0)
         if due.any():
             for i in np.flatnonzero(due):
-                start = (int(self._k[i]) // NOISE_CHUNK + 1) % 2 * NOISE_CHUNK
-                self._noise[i, start : start + NOISE_CHUNK] = self._noise_rngs[i].standard_normal(NOISE_CHUNK)
+                env_kernel.refill_noise(self._noise[i], self._noise_rngs[i], int(self._k[i]))
 
     def _observe(self, rows: np.ndarray) -> None:
         """The observations of the arms ``rows`` at their present step (after resets)."""
-        physics.observe_rows(
-            rows, self._x, self._noise, self._k, self._ref_values, self._limits,
+        env_kernel.observe_rows(
+            rows, self._x, self._noise, self._k, self._ref_values, self._episode_limits,
             self.settings.measurement_noise_std, self._obs, self._ref_now,
         )  # fmt: skip
 
@@ -331,11 +337,11 @@ class SMAArmVectorEnv(VectorEnv):
     def _infos(self) -> dict[str, Any]:
         info = {
             "state": self._x.copy(),
-            "martensite_rate": self._out[:, 0].copy(),
+            "martensite_rate": self._step_outputs[:, OUTPUT.xi_rate].copy(),
             "reference": self._ref_now.copy(),
             "voltage": self._voltage.copy(),
             "time": self._k * self.dt,
-            "over_temperature": self._x[:, 2] > self._limits[:, 1],
+            "over_temperature": self._x[:, 2] > self._episode_limits[:, LIMIT.t_max],
             "over_stress": self._x[:, 3] > self._sigma_max,
         }
         every = np.ones(self.num_envs, dtype=np.bool_)

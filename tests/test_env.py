@@ -7,10 +7,12 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env
 
 import sma_gym
-from sma_gym import SMAArmEnv, SMAArmParams
+from sma_gym import SMAArmEnv, SMAArmParams, env_kernel
+from sma_gym.rewards import RewardWeights, step_reward
 from sma_gym.statics import constitutive_stress, reachable_range
 from sma_gym.tasks import COOLING_HOLD_S, TASKS
 
@@ -243,6 +245,40 @@ def test_measurement_noise_has_the_requested_spread():
     assert abs(np.mean(errors)) < 1e-4
 
 
+def test_observation_noise_is_the_noise_stream_in_order():
+    """Observation k carries draw k of the episode's noise stream (the third child seed of the
+    reset's generator), across the noise blocks."""
+    env = SMAArmEnv(measurement_noise_std=0.1, task="hold")
+    env.reset(seed=3)
+    parent, _ = seeding.np_random(3)
+    noise_seed = parent.integers(0, 2**63, size=3)[2]
+    expected = np.random.default_rng(noise_seed).standard_normal(700)
+    draws = []
+    for _ in range(699):
+        obs, *_, info = env.step(np.zeros(1))
+        draws.append((float(obs[0]) - info["state"][0]) / 0.1)
+    np.testing.assert_allclose(draws, expected[1:], atol=1e-5)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_step_rules_by_hand(compiled):
+    """The step rules both envs run, as Python and as compiled for the vector env's kernel."""
+    name = "_{}" if compiled else "{}"
+    flags, observe, index = (getattr(env_kernel, name.format(f)) for f in ("step_flags", "observation_of",
+                                                                          "reference_index"))  # fmt: skip
+    hot, nan = np.array([0.1, 0.0, 121.0, 1e8, 0.5]), np.array([np.nan, 0.0, 121.0, 1e8, 0.5])
+    assert tuple(flags(hot, 5, 120.0, 5, True)) == (True, True, True)
+    assert tuple(flags(hot, 4, 120.0, 5, False)) == (True, False, False)
+    assert tuple(flags(hot, 4, 121.0, 5, True)) == (True, False, False)
+    assert tuple(flags(nan, 6, 120.0, 5, True)) == (False, False, True)
+    noise = np.arange(2 * env_kernel.NOISE_CHUNK, dtype=np.float64)  # draw j holds j
+    assert observe(0.5, noise, 3, 0.01, 0.2) == (0.5 + 0.01 * 3, 0.2)
+    assert observe(0.5, noise, 260, 0.01, 0.2) == (0.5 + 0.01 * 260, 0.2)  # block 1, draw 4
+    assert observe(0.5, noise, 520, 0.01, -4.0) == (0.5 + 0.01 * 8, -np.pi)  # block 0 again, draw 8
+    assert observe(3.0, noise, 100, 0.01, 4.0) == (np.pi, np.pi)
+    assert (index(3, 5), index(7, 5)) == (3, 5)
+
+
 def test_reset_options_state_and_reference():
     env = SMAArmEnv()
     x0 = [0.1, 0.0, 90.0, constitutive_stress(0.1, 0.3, 90.0, SMAArmParams()), 0.3]
@@ -315,6 +351,20 @@ def test_over_temperature_terminates_with_penalty():
         _, _, terminated, _, info = env.step(np.array([5.0]))
         assert not terminated
     assert info["over_temperature"]
+
+
+def test_reward_reads_each_weight_by_name():
+    """The env's reward equals `step_reward`, which reads the weights by name, with every weight
+    distinct and every term active (heating above T_max − band from the first steps)."""
+    weights = RewardWeights(1.3, 0.4, 0.07, 1.9, 95.0, 55.0)
+    env = SMAArmEnv(reward=weights, task="setpoint", measurement_noise_std=0.0)
+    env.reset(seed=1)
+    p = env.episode_params
+    for _ in range(300):
+        _, reward, terminated, _, info = env.step(np.array([4.0], dtype=np.float32))
+        error, state = info["state"][0] - info["reference"], info["state"]
+        assert reward == step_reward(error, info["voltage"], state[2], terminated, weights, p.V_max, p.T_max)
+    assert state[2] > p.T_max - 95.0
 
 
 def test_reward_prefers_tracking():

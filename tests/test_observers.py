@@ -382,15 +382,15 @@ def test_sparse_covariance_propagation_equals_dense_F_P_Ft(n):
 
 
 def test_mismatch_stress_error_is_the_torque_model_bias(study):
-    """Under mismatch σ̂ is off by what the observer's torque model misses, Δτ(θ) / (A r)."""
+    """Under mismatch σ̂ is off by what the observer's torque model misses. The load torque is linear
+    in k_s and m_load, so a plant with both × f holds f × the nominal holding stress at every θ while
+    the observer, on the nominal model, reads the nominal one: σ̂ − σ = (1 − f) σ_hold(θ). At θ_cold
+    and f = 1.2 that is −0.2 · 99.918 MPa = −19.98 MPa."""
     nominal = SMAArmParams()
+    assert study.mismatch, "the study ran no mismatch plants"
     for factor, tr in study.mismatch.items():
-        th = tr.state[:, 0]
-        plant = tr.params
-        torque_error = (nominal.k_s - plant.k_s) * (th - nominal.theta_s0) + (
-            nominal.m_load - plant.m_load
-        ) * nominal.g * nominal.r_load * np.cos(th)
-        predicted = torque_error / (nominal.cross_section * nominal.r)
+        holding = np.array([nominal.holding_stress(theta) for theta in tr.state[:, 0]])
+        predicted = (1.0 - factor) * holding
         err = study.mismatch_outputs[factor][UI]["estimate"][:, 3] - tr.state[:, 3]
         late = tr.t > 5.0
         assert np.sqrt(np.mean((err[late] - predicted[late]) ** 2)) < 2e6, factor
@@ -518,7 +518,7 @@ def test_estimated_envs_pass_the_over_stress_flag_through():
 
 def test_estimation_metrics_on_hand_made_errors():
     """Known errors in, known figures out: RMSE and max over t > skip only, in deg, rad/s, °C, MPa."""
-    from observers.study import Trajectory
+    from observers.study import StudyRun
 
     n, dt = 1000, 0.01
     t = np.arange(1, n + 1) * dt  # 0.01 … 10 s; skip = 5 s leaves the 500 samples after 5 s
@@ -532,7 +532,7 @@ def test_estimation_metrics_on_hand_made_errors():
     estimate = np.column_stack([truth[:, :4] + error, xi_rate])  # d̂ = ξ̇: correlation 1
     event = np.zeros(n, dtype=np.int64)
     event[[600, 700]] = 1
-    trajectory = Trajectory(t, np.zeros(n), truth[:, 0], truth, xi_rate)
+    trajectory = StudyRun(t, np.zeros(n), truth[:, 0], truth, xi_rate)
     m = estimation_metrics({"estimate": estimate, "event": event}, trajectory, StudyConfig(skip=5.0, dt=dt))
     assert m["theta_deg"] == pytest.approx(0.5729578, rel=1e-6)
     assert m["omega"] == pytest.approx(0.2, rel=1e-12)

@@ -13,12 +13,21 @@ from sma_gym.params import as_params
 
 
 def test_defaults_and_derived_quantities():
+    """Hand-computed from the defaults d = 0.51 mm, l0 = 0.30 m, r_e = 4.3 Ω/m, ρ = 6450 kg/m³,
+    m_load = 0.030 kg, r_load = 0.15 m, k_s = 0.10 N·m/rad, θ_s0 = −1.16 rad, θ_cold = −0.35 rad,
+    r = 6 mm."""
     p = SMAArmParams()
-    assert p.resistance == pytest.approx(1.29)
-    assert p.cross_section == pytest.approx(math.pi * 0.51e-3**2 / 4)
-    assert p.wire_mass == pytest.approx(6450 * p.cross_section * 0.30)
-    assert p.surface_area == pytest.approx(math.pi * 0.51e-3 * 0.30)
-    assert p.sigma_cold == pytest.approx(99.9e6, rel=1e-3)
+    assert p.resistance == pytest.approx(1.29)  # 4.3 Ω/m · 0.30 m
+    # A = π d²/4 = π · 2.601e-7 / 4 = 8.17128e-7 / 4 = 2.04282e-7 m²
+    assert p.cross_section == pytest.approx(2.04282e-7, rel=1e-5)
+    # m = ρ A l0 = 6450 · 2.04282e-7 · 0.30 = 1.317619e-3 · 0.30 = 3.95286e-4 kg
+    assert p.wire_mass == pytest.approx(3.95286e-4, rel=1e-5)
+    # A_c = π d l0 = π · 1.53e-4 = 4.80664e-4 m²
+    assert p.surface_area == pytest.approx(4.80664e-4, rel=1e-5)
+    # τ(θ_cold) = m_load g r_load cos(−0.35) + k_s (−0.35 + 1.16)
+    #           = 0.044145 · 0.939373 + 0.10 · 0.81 = 0.0414686 + 0.081 = 0.1224686 N·m
+    # σ_cold = τ / (A r) = 0.1224686 / (2.04282e-7 · 6e-3) = 0.1224686 / 1.225692e-9 = 99.918 MPa
+    assert p.sigma_cold == pytest.approx(99.918e6, rel=1e-5)
     assert p.V_max / p.resistance == pytest.approx(3.9, abs=0.05)  # 5 V → 3.9 A
     assert p.Omega == pytest.approx(-1.12e9)
 

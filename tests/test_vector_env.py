@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -59,12 +61,26 @@ def run_pair(native, sync, steps: int, seed: int = 7) -> int:
     return ends
 
 
+def test_step_args_name_the_kernel_parameters_in_order():
+    """`StepArgs` (whose positions `STEP_ARG` gives observers.vector) is the kernels' signature."""
+    kernel = vector_env.env_kernel
+
+    def parameters(function):
+        return tuple(inspect.signature(getattr(function, "py_func", function)).parameters)
+
+    assert parameters(kernel.step_batch) == parameters(kernel.step_batch_serial) == kernel.StepArgs._fields
+    assert parameters(kernel.step_env) == ("i", *kernel.StepArgs._fields)
+    assert kernel.STEP_ARG.voltage == kernel.StepArgs._fields.index("voltage")
+
+
 @pytest.mark.parametrize("n", [3, 70])  # 70 ≥ PARALLEL_MIN_ENVS runs the parallel kernel
 def test_equals_sync_vector_env_across_autoresets(n):
     native, sync = make_pair(
         n, AutoresetMode.NEXT_STEP, episode_seconds=0.7, randomize=RANDOMIZE, task="setpoint"
     )
-    assert (n >= vector_env.PARALLEL_MIN_ENVS) == (native.unwrapped._kernel is vector_env.physics.step_batch)
+    assert (n >= vector_env.PARALLEL_MIN_ENVS) == (
+        native.unwrapped._kernel is vector_env.env_kernel.step_batch
+    )
     assert run_pair(native, sync, 300) >= 4 * n
 
 

@@ -148,13 +148,13 @@ def plot_transformation(result, out: Path) -> Path:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from observers.study import MISMATCH_FIELDS, TRANSFORMATION, StudyConfig, run_study
+    from observers.study import STUDY_MISMATCH_FIELDS, TRANSFORMATION, StudyConfig, run_study
 
     start = time.perf_counter()
     config = StudyConfig(seed=args.seed)
     result = run_study(config, mismatch=not args.no_mismatch)
     out: Path = args.out
-    fields = ", ".join(MISMATCH_FIELDS)
+    fields = ", ".join(STUDY_MISMATCH_FIELDS)
     md, csv_text = tables(
         [("nominal", result.metrics)],
         f"Observer RMSE over t > {config.skip:g} s, measurement noise {config.noise_std:g} rad, "
