@@ -15,7 +15,7 @@ P_σσ ≈ 1e14 Pa² otherwise). Only :func:`scaled_rates`, :func:`model_jacobia
 ``memory`` (``N_MEMORY``,): ``[d̂ (1/s) of the sliding mode, consecutive gated innovations]``;
 ``constants`` = ``(settings, counts, model)`` from :func:`make_constants`: float64 tuning
 (layout ``SET_*``), int64 counts (layout ``COUNT_*``) and the observer's
-:meth:`SMAArmParams.core_vector`.
+:meth:`SMAArmParams.plant_vector`.
 
 :func:`filter_step` does one control interval in place and returns an event code of
 :mod:`observers.kernel`; it and :func:`write_estimate` are the estimators' compiled kernel.

@@ -227,7 +227,7 @@ def new_episode(
         rng = np.random.default_rng(param_seed)
         box, margin = settings.randomize, REFERENCE_MARGIN_RAD
         p, reachable = draw_params(settings.params, box, settings.sim_dt, margin, rng)
-        core = p.core_vector()
+        core = p.plant_vector()
 
     x = check_state(options["state"], p, settings.sim_dt) if "state" in options else p.cold_state()
     mem = physics.initial_memories(x, core)
@@ -377,7 +377,7 @@ class SMAArmEnv(gym.Env):
         self.observation_space = spaces.Box(-np.pi, np.pi, shape=(2,), dtype=np.float32)
 
         self.episode_params = self.params
-        self._base_core = self._core = self.params.core_vector()
+        self._base_core = self._core = self.params.plant_vector()
         self._base_reachable = self._reachable = reachable_range(self.params, REFERENCE_MARGIN_RAD)
         self._x = self.params.cold_state()
         self._mem = physics.initial_memories(self._x, self._core)

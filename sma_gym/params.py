@@ -204,8 +204,6 @@ class SMAArmParams:
         """The float64 plant vector the model reads, packed by name (`sma_gym.model_terms.PLANT_SLOTS`)."""
         return self.plant.copy()
 
-    core_vector = plant_vector  # the name the env and the observers use
-
 
 def _require(ok: bool, fields: tuple[str, ...], rule: str, message: str) -> None:
     if not ok:

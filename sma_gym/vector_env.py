@@ -103,7 +103,7 @@ class SMAArmVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
 
-        self._base_core = s.params.core_vector()
+        self._base_core = s.params.plant_vector()
         self._base_reachable = reachable_range(s.params, REFERENCE_MARGIN_RAD)
         w = s.reward_weights
         self._weights = np.array([getattr(w, name) for name in env_kernel.WEIGHT._fields])

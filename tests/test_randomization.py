@@ -128,7 +128,7 @@ def test_draws_of_the_non_temperature_box_run_the_plant_finite():
     rng = np.random.default_rng(5)
     for _ in range(200):
         p, reachable = draw_params(P, NON_TEMPERATURE, 1e-3, 0.05, rng)
-        core = p.core_vector()
+        core = p.plant_vector()
         x = p.cold_state()
         mem = physics.initial_memories(x, core)
         for volts in (p.V_max, 0.0):
