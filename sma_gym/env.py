@@ -33,6 +33,7 @@ __all__ = ["EnvSettings", "Episode", "SMAArmEnv", "new_episode"]
 
 REFERENCE_MARGIN_RAD = 0.05
 MAX_SUBSTEPS = 1_000_000  # RK4 steps per control step (≈ 0.1 s of compute)
+NO_TRUNCATION = sys.maxsize  # the step count of an episode only gym.make's TimeLimit ends
 MAX_EPISODE_STEPS = 10_000_000  # an episode's reference table is 8 bytes a step (80 MB here)
 RENDER_MODES = ("rgb_array",)
 
@@ -387,8 +388,7 @@ class SMAArmEnv(gym.Env):
         self._reference = Reference.constant(self.params.theta_cold)
         self._ref_values = np.zeros(1)
         self._task_seed: int | None = None
-        self._limit: int | None = s.max_steps  # the step this env truncates at (None: TimeLimit's)
-        self._truncate_at = s.max_steps  # _limit, or sys.maxsize where it is None
+        self._truncate_at = s.max_steps  # the step this env truncates at (NO_TRUNCATION: TimeLimit's)
         self._voltage = 0.0
         self._xi_rate = 0.0
 
@@ -410,14 +410,13 @@ class SMAArmEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self._limit = self._own_limit(first_reset=self._noise_rng is None)
+        self._truncate_at = self._own_limit(first_reset=self._noise_rng is None)
         episode = new_episode(self.settings, self.np_random, self._base_core, self._base_reachable, options)
         self.episode_params, self._core, self._reachable = episode.params, episode.core, episode.reachable
         self._x, self._mem = episode.state, episode.memories
         self._reference, self._ref_values = episode.reference, episode.ref_values
         self._noise_rng, self._task_seed = episode.noise_rng, episode.task_seed
         fill_noise(self._noise, self._noise_rng)
-        self._truncate_at = sys.maxsize if self._limit is None else self._limit
         self._k = 0
         self._voltage = 0.0
         self._xi_rate = 0.0
@@ -461,15 +460,15 @@ class SMAArmEnv(gym.Env):
             )
         return min(max(v, 0.0), self.episode_params.V_max)
 
-    def _own_limit(self, first_reset: bool) -> int | None:
-        """The step this env truncates at: its episode length, or None when gym.make built it
+    def _own_limit(self, first_reset: bool) -> int:
+        """The step this env truncates at: its episode length, or NO_TRUNCATION when gym.make built it
         (``spec`` set) without a length keyword, so that gym.make's TimeLimit alone ends episodes.
         Warns on the first reset when its own length exceeds the registered TimeLimit."""
         s = self.settings
         if self.spec is None:
             return s.max_steps
         if not s.explicit_length:
-            return None
+            return NO_TRUNCATION
         registered = gym.envs.registration.registry.get(self.spec.id)
         limit = None if registered is None else registered.max_episode_steps
         if first_reset and limit is not None and s.max_steps > limit:
@@ -485,7 +484,7 @@ class SMAArmEnv(gym.Env):
         drawn further when an episode that TimeLimit ends outgrows the drawn horizon."""
         k = self._k
         if k >= len(self._ref_values):
-            if self._limit is None:
+            if self._truncate_at == NO_TRUNCATION:
                 self._extend_reference(k)
             else:
                 k = reference_index(k, len(self._ref_values) - 1)
