@@ -43,6 +43,7 @@ from observers.kernel import (
     FilterState,
     compiled,
 )
+from sma_gym._coerce import is_integer
 from sma_gym.env import real_array
 from sma_gym.params import SMAArmParams, as_params
 
@@ -149,7 +150,7 @@ class KalmanTuning:
             value = getattr(self, name)
             if value is None and name == "n_substeps":
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            if not is_integer(value) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
             object.__setattr__(self, name, int(value))
 

@@ -40,6 +40,7 @@ from observers.kernel import (
 )
 from observers.wrapper import EstimatedStateWrapper, observer_keywords
 from sma_gym import env_kernel
+from sma_gym._coerce import is_integer
 from sma_gym.env import SMAArmEnv, real_array
 from sma_gym.vector_env import INFO_KEYS, PARALLEL_MIN_ENVS, SMAArmVectorEnv
 
@@ -160,7 +161,7 @@ class BatchedObserver:
     def __init__(self, estimator: Estimator, num_filters: int) -> None:
         if not isinstance(estimator, Estimator):
             raise TypeError(f"estimator must be an observers Estimator, got {estimator!r}")
-        if isinstance(num_filters, bool) or not isinstance(num_filters, (int, np.integer)) or num_filters < 1:
+        if not is_integer(num_filters) or num_filters < 1:
             raise ValueError(f"num_filters must be an integer >= 1, got {num_filters!r}")
         n = int(num_filters)
         self.estimator, self.num_filters = estimator, n

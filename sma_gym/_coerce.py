@@ -10,7 +10,16 @@ from typing import Any, TypeVar
 import numpy as np
 
 T = TypeVar("T")
-REAL_TYPES = (int, float, np.integer, np.floating)  # bools are refused separately
+
+
+def is_real(value: Any) -> bool:
+    """A real number, Python or numpy scalar; not a bool (numpy bools are not numpy integers)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def is_integer(value: Any) -> bool:
+    """An integer, Python or numpy; not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 class FieldError(ValueError):
@@ -45,7 +54,7 @@ def check_fields(
     the ``positive`` ones > 0 and the ``nonnegative`` ones >= 0."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, REAL_TYPES):
+        if not is_real(value):
             raise TypeError(f"{label}.{f.name} must be a real number, got {value!r}")
         if not math.isfinite(value):
             raise ValueError(f"{label}.{f.name} must be finite, got {value!r}")

@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sma_gym import physics
+from sma_gym._coerce import is_integer, is_real
 from sma_gym.env_kernel import (
     NOISE_CHUNK,
     WEIGHT,
@@ -38,21 +39,15 @@ MAX_EPISODE_STEPS = 10_000_000  # an episode's reference table is 8 bytes a step
 RENDER_MODES = ("rgb_array",)
 
 
-def _is_real(value: Any) -> bool:
-    """A real number (Python or numpy scalar), not a bool."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-
-
 def _check_period(name: str, value: Any) -> float:
-    if not _is_real(value) or not 0 < value < math.inf:
+    if not is_real(value) or not 0 < value < math.inf:
         raise ValueError(f"{name} must be a finite number of seconds > 0, got {value!r}")
     return float(value)
 
 
 def check_steps(name: str, value: Any) -> int:
     """``value`` as an int, or ValueError naming ``name`` unless it is an integer >= 1."""
-    integer = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-    if not integer or not 1 <= value <= MAX_EPISODE_STEPS:
+    if not is_integer(value) or not 1 <= value <= MAX_EPISODE_STEPS:
         raise ValueError(f"{name} must be a whole number of steps in [1, {MAX_EPISODE_STEPS}], got {value!r}")
     return int(value)
 
@@ -141,7 +136,7 @@ class EnvSettings:
             raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)}")
         seconds, steps = _episode_length(episode_seconds, max_episode_steps, dt)
         noise = measurement_noise_std
-        if not _is_real(noise) or not 0 <= noise < math.inf:
+        if not is_real(noise) or not 0 <= noise < math.inf:
             raise ValueError(f"measurement_noise_std must be a finite number >= 0 (rad), got {noise!r}")
         randomize = check_randomize(randomize, params, dt / n_sub, REFERENCE_MARGIN_RAD)
         weights = as_reward_weights(reward)

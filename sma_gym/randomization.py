@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from sma_gym._coerce import FieldError
+from sma_gym._coerce import FieldError, is_real
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import check_integrable, reachable_range
 
@@ -51,10 +51,7 @@ def _pair(name: str, value: Any) -> tuple[float, float]:
     """``(low, high)`` from a tuple, list or 1-D array of two real numbers, low ≤ high, finite."""
     if isinstance(value, np.ndarray) and value.ndim == 1:
         value = value.tolist()
-    real = (int, float, np.integer, np.floating)
-    if not isinstance(value, (tuple, list)) or not all(
-        isinstance(v, real) and not isinstance(v, (bool, np.bool_)) for v in value
-    ):
+    if not isinstance(value, (tuple, list)) or not all(is_real(v) for v in value):
         raise TypeError(f"randomize[{name!r}] must be a (low, high) pair of real numbers, got {value!r}")
     if len(value) != 2:
         raise ValueError(f"randomize[{name!r}] must be a (low, high) pair, got {len(value)} values {value!r}")

@@ -12,6 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from sma_gym._coerce import is_integer
 from sma_gym.params import SMAArmParams
 
 __all__ = ["SIZE", "render_arm", "temperature_colour"]
@@ -79,7 +80,7 @@ def render_arm(
 ) -> np.ndarray:
     """A (size, size, 3) uint8 image: θ = 0 points right, positive angles up; the reference is
     a thin grey line, the wire runs from its anchor (top left) to the arm's hook."""
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 16:
+    if not is_integer(size) or size < 16:
         raise ValueError(f"size must be an integer >= 16 (pixels), got {size!r}")
     size = int(size)
     canvas = _background(size).copy()

@@ -22,6 +22,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from sma_gym import env_kernel, physics
+from sma_gym._coerce import is_integer
 from sma_gym.env import REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode, real_array
 from sma_gym.statics import reachable_range
 
@@ -75,7 +76,7 @@ class SMAArmVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if not is_integer(num_envs) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         try:
             mode = AutoresetMode(autoreset_mode)
