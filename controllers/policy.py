@@ -49,15 +49,9 @@ def make_env(env_id: str, **kwargs: Any):
     TimeLimit ends each episode there and the env leaves truncation to it."""
     import gymnasium as gym
 
-    import sma_gym  # noqa: F401 - registers the ids
+    from sma_gym.env import length_as_time_limit  # registers the ids, too
 
-    if kwargs.get("episode_seconds") is not None:
-        from sma_gym.env import EnvSettings
-
-        length = {k: kwargs.pop(k) for k in ("episode_seconds", "max_episode_steps") if k in kwargs}
-        periods = {k: kwargs[k] for k in ("dt", "sim_dt") if k in kwargs}
-        kwargs["max_episode_steps"] = EnvSettings.create(**length, **periods).max_steps
-    return gym.make(env_id, **kwargs)
+    return gym.make(env_id, **length_as_time_limit(kwargs))
 
 
 def oracle_observation(info: Mapping[str, Any]) -> np.ndarray:

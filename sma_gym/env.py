@@ -30,7 +30,7 @@ from sma_gym.rewards import RewardWeights, as_reward_weights, reward_value
 from sma_gym.statics import check_state, reachable_range
 from sma_gym.tasks import DEFAULT_EPISODE_STEPS, TASKS, Reference, make_reference
 
-__all__ = ["EnvSettings", "Episode", "SMAArmEnv", "new_episode"]
+__all__ = ["EnvSettings", "Episode", "SMAArmEnv", "length_as_time_limit", "new_episode"]
 
 REFERENCE_MARGIN_RAD = 0.05
 MAX_SUBSTEPS = 1_000_000  # RK4 steps per control step (≈ 0.1 s of compute)
@@ -83,6 +83,18 @@ def real_array(value: Any, label: str, expected: str) -> np.ndarray:
     if array.dtype.kind not in "iuf":
         raise TypeError(f"{label} must be {expected}, got {value!r} (dtype {array.dtype})")
     return array.astype(np.float64, copy=False)
+
+
+def length_as_time_limit(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``kwargs`` of `SMAArm-v0` with an ``episode_seconds`` turned into ``max_episode_steps``
+    (round(seconds / dt) steps), the length gym.make's TimeLimit and make_vec understand, so
+    that the episode length is given once."""
+    kwargs = dict(kwargs)
+    if kwargs.get("episode_seconds") is not None:
+        length = {k: kwargs.pop(k) for k in ("episode_seconds", "max_episode_steps") if k in kwargs}
+        periods = {k: kwargs[k] for k in ("dt", "sim_dt") if k in kwargs}
+        kwargs["max_episode_steps"] = EnvSettings.create(**length, **periods).max_steps
+    return kwargs
 
 
 @dataclasses.dataclass(frozen=True)

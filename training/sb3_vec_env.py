@@ -66,20 +66,14 @@ class NativeVecEnv(VecEnv):
     ) -> NativeVecEnv:
         """The native vector env of ``env_id`` with the env keywords ``kwargs`` (an
         ``episode_seconds`` as the time limit, as `controllers.policy.make_env` gives it)."""
-        import sma_gym  # noqa: F401 - registers the ids
+        from sma_gym.env import length_as_time_limit  # registers the ids, too
 
-        if kwargs.get("episode_seconds") is not None:
-            from sma_gym.env import EnvSettings
-
-            length = {k: kwargs.pop(k) for k in ("episode_seconds", "max_episode_steps") if k in kwargs}
-            periods = {k: kwargs[k] for k in ("dt", "sim_dt") if k in kwargs}
-            kwargs["max_episode_steps"] = EnvSettings.create(**length, **periods).max_steps
         venv = gym.make_vec(
             env_id,
             num_envs=num_envs,
             vectorization_mode="vector_entry_point",
             autoreset_mode=AutoresetMode.DISABLED,
-            **kwargs,
+            **length_as_time_limit(kwargs),
         )
         return cls(venv, repeat, action_bounds)
 
