@@ -41,8 +41,9 @@ import sma_gym  # noqa: E402, F401  (registers the ids)
 from sma_gym._io import write_text  # noqa: E402
 from sma_gym.vector_env import PARALLEL_MIN_ENVS  # noqa: E402
 
-ARM, ESTIMATED, PENDULUM = "sma_gym:SMAArm-v0", "sma_gym:SMAArmEstimated-v0", "Pendulum-v1"
-MAX_EPISODE_STEPS = {PENDULUM: 200, ARM: 5000, ESTIMATED: 5000}  # each env's own episode length
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import ARM, ESTIMATED, PENDULUM, ScalarRun, VectorRun, vector_steps  # noqa: E402
+
 TARGETS = {
     "arm_vs_pendulum": 1.0,
     "estimated_vs_pendulum": 0.5,
@@ -59,35 +60,6 @@ def median(values: list[float]) -> float:
 
 
 # 1. scalar envs -----------------------------------------------------------------------------
-class ScalarRun:
-    """One env through ``gym.make`` (TimeLimit at its episode length) stepped with random actions."""
-
-    def __init__(self, env_id: str, seed: int = 0) -> None:
-        self.env = gym.make(env_id, max_episode_steps=MAX_EPISODE_STEPS[env_id])
-        self.env.reset(seed=seed)
-        self.env.action_space.seed(seed)
-        self.actions = [self.env.action_space.sample() for _ in range(256)]
-        self.wrappers = _wrapper_names(self.env)
-        self(300)  # warm-up: compilation, caches
-
-    def __call__(self, n_steps: int) -> float:
-        env, actions = self.env, self.actions
-        t0 = time.perf_counter()
-        for i in range(n_steps):
-            _, _, terminated, truncated, _ = env.step(actions[i & 255])
-            if terminated or truncated:
-                env.reset()
-        return n_steps / (time.perf_counter() - t0)
-
-
-def _wrapper_names(env: gym.Env) -> list[str]:
-    names = []
-    while isinstance(env, gym.Wrapper):
-        names.append(type(env).__name__)
-        env = env.env
-    return names
-
-
 def bench_scalar(n_steps: int, repeats: int) -> dict:
     runs = {env_id: ScalarRun(env_id) for env_id in (PENDULUM, ARM, ESTIMATED)}
     rates: dict[str, list[float]] = {env_id: [] for env_id in runs}
@@ -106,36 +78,12 @@ def bench_scalar(n_steps: int, repeats: int) -> dict:
 
 
 # 2. vector envs -----------------------------------------------------------------------------
-class VectorRun:
-    """A vector env stepped with fixed random actions; returns (env-steps per wall second,
-    env-steps per CPU second of the whole process, all its threads)."""
-
-    def __init__(self, env_id: str, n: int, mode: str, seed: int = 0) -> None:
-        self.n = n
-        self.env = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode)
-        t0 = time.perf_counter()
-        self.env.reset(seed=seed)
-        self.reset_s = time.perf_counter() - t0
-        rng = np.random.default_rng(seed)
-        high = float(self.env.single_action_space.high[0])
-        self.actions = [rng.uniform(0.0, high, size=(n, 1)).astype(np.float32) for _ in range(8)]
-        self(2)  # warm-up
-
-    def __call__(self, n_steps: int) -> tuple[float, float]:
-        env, actions = self.env, self.actions
-        t0, c0 = time.perf_counter(), time.process_time()
-        for i in range(n_steps):
-            env.step(actions[i & 7])
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        return self.n * n_steps / wall, self.n * n_steps / max(cpu, 1e-9)
-
-
 def bench_vector(env_id: str, sizes: list[int], repeats: int, budget: int, sync_budget: int) -> dict:
     out = {}
     for n in sizes:
         native = VectorRun(env_id, n, "vector_entry_point")
         sync = VectorRun(env_id, n, "sync")
-        steps, sync_steps = int(np.clip(budget // n, 5, 5000)), int(np.clip(sync_budget // n, 3, 2000))
+        steps, sync_steps = vector_steps(n, budget, 5, 5000), vector_steps(n, sync_budget, 3, 2000)
         rates_native, rates_sync = [], []
         for _ in range(repeats):
             rates_native.append(native(steps))

@@ -2,9 +2,8 @@
 
 Everything comes from the plant's own code: operating points from the quasi-static loop of
 :mod:`sma_gym.quasi_static` (driven through the plant model), holding voltages from
-:mod:`sma_gym.statics`, and the linearisation from central differences of the model's
-:func:`sma_gym.model.rates` with the transformation branch held active (it agrees with the
-analytic :func:`sma_gym.model.jacobian` to 1e-8 relative; the controllers' gains are designed on it).
+:mod:`sma_gym.statics`, and the linearisation from the model's analytic Jacobian
+(:func:`sma_gym.model.jacobian`) with the transformation branch held active.
 The phase fraction ξ is algebraic on a held branch (it follows T and σ), so the design state is
 ``x = [θ (rad), ω (rad/s), T (°C), σ (Pa)]`` and the input is the electrical power variable
 ``u = V²`` (V²), in which the plant is affine.
@@ -19,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sma_gym import model
-from sma_gym.model import MARTENSITE, OMEGA, STRESS, TEMPERATURE, THETA
+from sma_gym.model import MARTENSITE
 from sma_gym.params import SMAArmParams
 from sma_gym.quasi_static import quasi_static_loop
 from sma_gym.statics import holding_voltage
@@ -149,37 +148,22 @@ def operating_point(params: SMAArmParams, theta: float, branch: str) -> Operatin
     return OperatingPoint(theta_c, temperature, sigma, xi, power, branch, float(memory))
 
 
-def _rates(x: np.ndarray, u: float, op: OperatingPoint, plant: np.ndarray) -> np.ndarray:
-    """(θ̇, ω̇, Ṫ, σ̇) of the model at the design state x and power u = V², on op's branch."""
-    v = math.sqrt(max(u, 0.0))
-    branch = _BRANCH_CODE[op.branch]
-    r = model.rates(x[THETA], x[OMEGA], x[TEMPERATURE], x[STRESS], v, branch, op.memory, plant)
-    return np.array(r[:MARTENSITE])
-
-
-def linearise(
-    params: SMAArmParams, op: OperatingPoint, rel_step: float = 1e-6
-) -> tuple[np.ndarray, np.ndarray]:
+def linearise(params: SMAArmParams, op: OperatingPoint) -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time (A (4×4), B (4×1)) of ẋ = f(x, u) at ``op`` with the branch active.
 
+    The plant model's Jacobian (:func:`sma_gym.model.jacobian`) in ``[θ, ω, T, σ]`` and u = V².
     The transformation branch is active only while it moves in its own direction, and a rest
-    point sits exactly on that switch, so the derivatives are taken about a point that moves
-    slowly along the branch: the power is offset by 0.5 % in the branch's direction (heating:
-    more, cooling: less), which keeps the direction test's sign under the small central
-    differences (steps ``rel_step`` of each variable's scale).
+    point sits exactly on that switch, so the Jacobian is taken about a point that moves slowly
+    along the branch: the power is offset by 0.5 % in the branch's direction (heating: more,
+    cooling: less).
     """
-    plant = params.plant_vector()
     sign = 1.0 if op.branch == "heating" else -1.0
     u0 = op.power * (1.0 + sign * 5e-3) if op.power > 0 else 0.0
-    x0 = op.state
-    scale = np.array([1.0, 1.0, 10.0, 1e7]) * rel_step
-    A = np.zeros((4, 4))
-    for j in range(4):
-        dx = np.zeros(4)
-        dx[j] = scale[j]
-        A[:, j] = (_rates(x0 + dx, u0, op, plant) - _rates(x0 - dx, u0, op, plant)) / (2.0 * scale[j])
-    du = max(op.power, 1e-3) * rel_step
-    B = ((_rates(x0, u0 + du, op, plant) - _rates(x0, u0 - du, op, plant)) / (2.0 * du)).reshape(4, 1)
+    x = np.zeros(model.N_STATE)
+    x[:MARTENSITE], x[MARTENSITE] = op.state, op.xi
+    A, B = np.empty((model.N_STATE, model.N_STATE)), np.empty(model.N_STATE)
+    model.jacobian(x, math.sqrt(u0), _BRANCH_CODE[op.branch], op.memory, params.plant_vector(), A, B)
+    A, B = A[:MARTENSITE, :MARTENSITE].copy(), B[:MARTENSITE].reshape(4, 1).copy()
     if not (np.isfinite(A).all() and np.isfinite(B).all()):
         raise ValueError(f"linearisation at {op} is not finite")
     return A, B

@@ -1,8 +1,9 @@
 """Observers of the SMA arm: the paper's EKF-UI, comparison estimators and the estimated-state env.
 
 See ``docs/observers.md``. Public names: :class:`EKFUI`, :class:`EKF`, :class:`AugmentedEKF`,
-:func:`make_estimator`, :class:`EstimatedStateWrapper`, :func:`make_estimated_env`; to add an
-estimator: :class:`Estimator`, :class:`FilterKernel` and the registry ``ESTIMATORS``.
+:class:`HybridEKF`, :func:`make_estimator`, :class:`EstimatedStateWrapper`,
+:func:`make_estimated_env`; to add an estimator: :class:`Estimator`, :class:`FilterKernel` and
+the registry ``ESTIMATORS``.
 """
 
 from observers.estimators import (
@@ -18,7 +19,10 @@ from observers.estimators import (
     SlidingModeTuning,
     make_estimator,
 )
+from observers.hybrid_ekf import HybridEKF, HybridTuning
 from observers.kernel import FilterKernel, FilterState
+
+ESTIMATORS["hybrid_ekf"] = HybridEKF  # beyond the paper: the full hybrid model (observers.hybrid)
 
 __all__ = [
     "EKF",
@@ -31,6 +35,8 @@ __all__ = [
     "Estimator",
     "FilterKernel",
     "FilterState",
+    "HybridEKF",
+    "HybridTuning",
     "KalmanEstimator",
     "KalmanTuning",
     "SlidingModeTuning",

@@ -22,6 +22,7 @@ import hashlib
 import types
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -178,14 +179,18 @@ _SPECIALISED: dict[tuple[Callable, Callable], tuple[dict[str, dict], dict[str, A
 
 
 def _tag(kernel: FilterKernel) -> str:
-    """Names the kernel's two functions and hashes their code, so that each kernel, and each
-    edit of its functions, gets its own entries in numba's on-disk cache."""
+    """Names the kernel's two functions and hashes their code and their modules' source, so that
+    each kernel, and each edit of its functions or of their module, gets its own entries in
+    numba's on-disk cache."""
     digest = hashlib.sha256()
     for fn in (kernel.step, kernel.estimate):
         py = getattr(fn, "py_func", fn)
         code = py.__code__
         digest.update(f"{py.__module__}.{py.__qualname__}".encode())
         digest.update(code.co_code + repr(code.co_consts).encode())
+        source = Path(code.co_filename)  # the functions a kernel calls live in its module too
+        if source.is_file():
+            digest.update(source.read_bytes())
     return f"{getattr(kernel.step, '__name__', 'step')}:{digest.hexdigest()[:12]}"
 
 

@@ -4,6 +4,11 @@ Open-loop voltage: 0 V for 2 s, 5 V for 1 s, then 1.0 + 0.15 sin(2πt/15) V unti
 until 80 s, on `SMAArm-v0` (RK4 truth, measurement noise 1e-3 rad, dt = 0.01 s). The observers
 start off the truth: θ +0.02 rad, T +3 °C, σ +5 MPa, with the study's own initial covariance
 ``STUDY_P0`` (T variance 1 °C², not the package default). Errors are RMSE over t > 5 s.
+
+:func:`run_sweep` runs every estimator of ``STUDY_ROWS`` on that profile and on a PWM profile of
+sustained transformations (:func:`pwm_voltage`), on plants with one of ``SWEEP_FIELDS`` × 0.8 or
+× 1.2 and on the nominal plant with T̂ started −3, 0, +3 °C off: RMSE after 20 s and the share of
+steps inside ±2 reported standard deviations (:func:`coverage`).
 """
 
 from __future__ import annotations
@@ -20,20 +25,30 @@ from sma_gym.params import SMAArmParams, as_params
 __all__ = [
     "INITIAL_OFFSET",
     "PROFILES",
+    "PWM_PERIOD",
+    "PWM_SCHEDULE",
     "STUDY_MISMATCH_FIELDS",
     "STUDY_P0",
     "STUDY_ROWS",
+    "SWEEP_FIELDS",
+    "SWEEP_OFFSETS_T",
+    "SWEEP_PROFILES",
+    "SWEEP_SKIP",
     "TRANSFORMATION",
     "StudyConfig",
     "StudyResult",
     "StudyRun",
+    "coverage",
     "d_correlation",
     "estimation_metrics",
     "mismatch_params",
+    "pwm_voltage",
     "run_estimator",
     "run_study",
+    "run_sweep",
     "simulate_plant",
     "study_voltage",
+    "sweep_cases",
     "transformation_voltage",
 ]
 
@@ -64,7 +79,26 @@ def transformation_voltage(t: np.ndarray) -> np.ndarray:
     return np.select([t < 1.0, t < 3.0, t < 10.0], [5.0, 1.75, 1.0], 0.0)
 
 
-PROFILES = {"paper": study_voltage, "transformation": transformation_voltage}
+PWM_PERIOD = 0.5  # s
+# (until t (s), duty cycle of the 5 V PWM): a fast heat-up, then held in the heating band, through
+# to austenite, back into the cooling band and held there, then cooled at 0 V
+PWM_SCHEDULE = ((1.0, 0.0), (2.8, 0.5), (25.0, 0.04), (35.0, 0.06), (45.0, 0.0), (65.0, 0.02))
+
+
+def pwm_voltage(t: np.ndarray) -> np.ndarray:
+    """A PWM profile with sustained transformations (V): 5 V pulses, period ``PWM_PERIOD``, whose
+    duty cycle steps through ``PWM_SCHEDULE``: 50 % from 1 s to 2.8 s (to ≈ 77 °C), 4 % to 25 s
+    (≈ 84 °C, held in the heating band), 6 % to 35 s (austenite), 0 V to 45 s, 2 % to 65 s
+    (≈ 62 °C, held in the cooling band), 0 V to the end."""
+    t = np.asarray(t, dtype=np.float64)
+    ends = np.array([end for end, _ in PWM_SCHEDULE])
+    duties = np.array([duty for _, duty in PWM_SCHEDULE] + [0.0])
+    duty = duties[np.searchsorted(ends, t + 1e-9, side="right")]
+    phase = t - np.floor(t / PWM_PERIOD + 1e-9) * PWM_PERIOD
+    return np.where(phase < duty * PWM_PERIOD - 1e-6, 5.0, 0.0)
+
+
+PROFILES = {"paper": study_voltage, "transformation": transformation_voltage, "pwm": pwm_voltage}
 
 
 @dataclass(frozen=True)
@@ -215,6 +249,7 @@ STUDY_ROWS: dict[str, tuple[str, dict[str, Any]]] = {
     "EKF (d̂ ≡ 0, same Q)": ("ekf", {}),
     "EKF (d̂ ≡ 0, own tuning)": ("ekf", {"Q": (1e-10, 1e-5, 1e-10, 1e12)}),
     "AEKF (ξ̇ random-walk state)": ("aekf", {}),
+    "hybrid EKF (full model, loss factor)": ("hybrid_ekf", {}),
 }
 MISMATCH_FACTORS = (0.8, 1.2)
 
@@ -255,3 +290,52 @@ def run_study(config: StudyConfig = StudyConfig(), mismatch: bool = True) -> Stu
         }
         mis_metrics[factor] = {row: estimation_metrics(o, tr, config) for row, o in mis_out[factor].items()}
     return StudyResult(config, nominal, outputs, metrics, plants, mis_out, mis_metrics)
+
+
+# The sweep of `sma-gym reproduce`: every estimator on both profiles, each plant parameter alone
+# at × 0.8 and × 1.2 (observers nominal), and the nominal plant with T̂ started −3, 0, +3 °C off.
+SWEEP_PROFILES = ("paper", "pwm")
+SWEEP_FIELDS = ("h0", "r_e", "c_p", "k_s", "m_load")
+SWEEP_OFFSETS_T = (-3.0, 0.0, 3.0)
+SWEEP_SKIP = 20.0  # s: the targets are RMSE after the first 20 s
+
+
+def coverage(result: Mapping[str, np.ndarray], trajectory: StudyRun, skip: float = 0.0) -> dict[str, float]:
+    """Share of the steps after ``skip`` (s) whose error of θ, T and σ lies inside ±2 reported
+    standard deviations (an honest filter: ≈ 0.95)."""
+    mask = trajectory.t > skip
+    err = np.abs(result["estimate"][mask, :4] - trajectory.state[mask, :4])
+    inside = err <= 2.0 * result["std"][mask]
+    return {f"cover_{name}": float(inside[:, i].mean()) for i, name in ((0, "theta"), (2, "T"), (3, "sigma"))}
+
+
+def sweep_cases() -> list[tuple[str, dict[str, float], float]]:
+    """``[(label, plant factors, T offset °C)]`` of the sweep: the nominal plant at each offset,
+    then each field of ``SWEEP_FIELDS`` at × 0.8 and × 1.2 with the study's +3 °C offset."""
+    cases = [(f"nominal, T̂ start {dT:+g} °C", {}, dT) for dT in SWEEP_OFFSETS_T]
+    for name in SWEEP_FIELDS:
+        cases += [(f"{name} × {f:g}", {name: f}, float(INITIAL_OFFSET[2])) for f in MISMATCH_FACTORS]
+    return cases
+
+
+def run_sweep(
+    profiles: tuple[str, ...] = SWEEP_PROFILES, seed: int = 0, rows: Mapping[str, tuple] | None = None
+) -> list[dict[str, Any]]:
+    """Every row of ``STUDY_ROWS`` (or ``rows``) on every case of :func:`sweep_cases` and profile:
+    one record per run with ``profile``, ``case``, ``estimator`` and the metrics of
+    :func:`estimation_metrics` (after ``SWEEP_SKIP``) plus :func:`coverage` (whole run)."""
+    rows = STUDY_ROWS if rows is None else rows
+    nominal = SMAArmParams()
+    records = []
+    for profile in profiles:
+        config = StudyConfig(profile=profile, seed=seed, skip=SWEEP_SKIP)
+        for label, factors, dT in sweep_cases():
+            plant = nominal.replace(**{k: getattr(nominal, k) * f for k, f in factors.items()})
+            trajectory = simulate_plant(plant, config)
+            offset = INITIAL_OFFSET.copy()
+            offset[2] = dT
+            for row, (name, kw) in rows.items():
+                out = run_estimator(name, trajectory, nominal, offset, **kw)
+                metrics = {**estimation_metrics(out, trajectory, config), **coverage(out, trajectory)}
+                records.append({"profile": profile, "case": label, "estimator": row, **metrics})
+    return records

@@ -56,6 +56,7 @@ __all__ = [
 # the arrays the fused kernel reads from the arguments of env_kernel.step_batch, by their positions there
 PLANT_VOLTAGE, PLANT_ACTIVE = env_kernel.STEP_ARG.voltage, env_kernel.STEP_ARG.active
 PLANT_FLAGS, PLANT_OBS = env_kernel.STEP_ARG.step_flags, env_kernel.STEP_ARG.observations
+STEP_FLAG, PLANT_OBSERVATION = env_kernel.STEP_FLAG, env_kernel.PLANT_OBSERVATION  # their columns
 
 ESTIMATED_INFO_KEYS = (
     *INFO_KEYS,
@@ -113,11 +114,13 @@ def filter_step_batch_serial(state, y, V, ref, active, constants, out, events):
 def _plant_and_filter_one(i, plant, state, constants, out, events):
     env_kernel.step_env(i, *plant)
     active, V, flags, obs = plant[PLANT_ACTIVE], plant[PLANT_VOLTAGE], plant[PLANT_FLAGS], plant[PLANT_OBS]
-    if active[i] and flags[i, 0]:
+    if active[i] and flags[i, STEP_FLAG.finite]:
         x, P, memory = state
         observation, estimate, estimate_std = out
+        y = np.float64(obs[i, PLANT_OBSERVATION.measured_angle])
+        reference = np.float64(obs[i, PLANT_OBSERVATION.reference])
         events[i] = step_observe_into(
-            x[i], P[i], memory[i], np.float64(obs[i, 0]), V[i], np.float64(obs[i, 1]), constants,
+            x[i], P[i], memory[i], y, V[i], reference, constants,
             (observation[i], estimate[i], estimate_std[i]),
         )  # fmt: skip
 
@@ -301,7 +304,7 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
             self._start = None
 
     def _after_resets(self, rows: np.ndarray) -> None:
-        self.observer.reset(rows, self._plant_observations(rows)[:, 1], self._start)
+        self.observer.reset(rows, self._obs[rows, PLANT_OBSERVATION.reference], self._start)
 
     def _advance_arms(self, active: np.ndarray) -> None:
         self.observer.advance_with_plant(self._plant_args(active))
@@ -311,12 +314,15 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
 
     def _infos(self) -> dict[str, Any]:
         info = super()._infos()
-        events = self.observer.events
-        info["estimate"] = self.observer.estimate
-        info["estimate_std"] = self.observer.estimate_std
-        info["measured_angle"] = self._plant_observations()[:, 0].astype(np.float64)
+        observer = self.observer
+        events = observer.events
+        info["estimate"] = observer.estimate
+        info["estimate_std"] = observer.estimate_std
+        info["measured_angle"] = self._obs[:, PLANT_OBSERVATION.measured_angle].astype(np.float64)
         info["observer_gated"] = events == EVENT_GATED
         info["observer_reset"] = events == EVENT_REINIT
-        for key in ESTIMATED_INFO_KEYS[len(INFO_KEYS) :]:
-            info[f"_{key}"] = np.ones(self.num_envs, dtype=np.bool_)
+        keys = ESTIMATED_INFO_KEYS[len(INFO_KEYS) :]
+        masks = np.ones((len(keys), self.num_envs), dtype=np.bool_)  # one all-True row per key
+        for key, mask in zip(keys, masks, strict=True):
+            info[f"_{key}"] = mask
         return info

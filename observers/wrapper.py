@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from observers import kernel
 from observers.estimators import ESTIMATORS, make_estimator
-from observers.kernel import EVENT_BAD_INPUT, EVENT_GATED, EVENT_NONE, EVENT_REINIT, OBS_HIGH, OBS_LOW
+from observers.kernel import OBS_HIGH, OBS_LOW, step_observe_into  # the last bound per kernel (template)
 from sma_gym.env import SMAArmEnv
 from sma_gym.params import SMAArmParams
 
@@ -47,6 +47,19 @@ def observer_keywords() -> tuple[str, ...]:
 
 
 OBSERVER_KEYWORDS = observer_keywords()  # those of the built-in estimators
+
+
+# A template compiled per estimator kernel by observers.kernel.specialise (names bound there).
+def step_observe_plant(x, P, memory, plant_observation, V, constants, observation, estimate, estimate_std):
+    """:func:`observers.kernel.step_observe_into` on the plant's float32 observation
+    ``[θ_measured, θ_ref]`` (rad), into the caller's ``observation`` (6,) float32, ``estimate``
+    (5,) and ``estimate_std`` (4,); returns the event code (the wrapper's step)."""
+    y, reference = np.float64(plant_observation[0]), np.float64(plant_observation[1])
+    out = (observation, estimate, estimate_std)
+    return step_observe_into(x, P, memory, y, V, reference, constants, out)
+
+
+WRAPPER_TEMPLATES = {**kernel.SCALAR_TEMPLATES, "step_observe_plant": (step_observe_plant, {})}
 
 
 class EstimatedStateWrapper(gym.Wrapper):
@@ -89,11 +102,11 @@ class EstimatedStateWrapper(gym.Wrapper):
             )
         self.observer_name = observer
         self.observer = make_estimator(observer, params, base.dt, **tuning)
-        state, functions = self.observer.state, kernel.compiled(self.observer.kernel)
+        state, functions = self.observer.state, kernel.specialise(self.observer.kernel, WRAPPER_TEMPLATES)
         # the filter's arrays and compiled steps, looked up once (the step is on the hot path)
         self._filter = (state.x, state.P, state.memory)
         self._constants = self.observer.kernel.constants
-        self._step_and_observe = functions.step_and_observe
+        self._step_observe_plant = functions.step_observe_plant
         self._estimate_and_observe = functions.estimate_and_observe
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
 
@@ -104,15 +117,17 @@ class EstimatedStateWrapper(gym.Wrapper):
         self.observer.reset(x0=x0)
         x, P, memory = self._filter
         observation, estimate, std = self._estimate_and_observe(x, P, memory, float(obs[1]), self._constants)
-        return observation, self._add_info(info, obs, estimate, std, EVENT_NONE)
+        return observation, self._add_info(info, obs, estimate, std, kernel.EVENT_NONE)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         x, P, memory = self._filter
-        event, observation, estimate, std = self._step_and_observe(
-            x, P, memory, obs, info["voltage"], self._constants
+        observation = np.empty(kernel.N_OBSERVATION, np.float32)  # new arrays: the caller may keep them
+        estimate, std = np.empty(kernel.N_ESTIMATE), np.empty(kernel.N_STD)
+        event = self._step_observe_plant(
+            x, P, memory, obs, info["voltage"], self._constants, observation, estimate, std
         )
-        if event == EVENT_BAD_INPUT:
+        if event == kernel.EVENT_BAD_INPUT:
             raise ValueError(f"the measured angle must be finite, got {obs[0]!r}")
         self.observer.last_event = event
         return observation, reward, terminated, truncated, self._add_info(info, obs, estimate, std, event)
@@ -122,8 +137,8 @@ class EstimatedStateWrapper(gym.Wrapper):
         info["estimate"] = estimate
         info["estimate_std"] = std
         info["measured_angle"] = obs.item(0)  # the float32 measurement as a Python float
-        info["observer_gated"] = event == EVENT_GATED
-        info["observer_reset"] = event == EVENT_REINIT
+        info["observer_gated"] = event == kernel.EVENT_GATED
+        info["observer_reset"] = event == kernel.EVENT_REINIT
         return info
 
 

@@ -15,6 +15,7 @@ from gymnasium import spaces
 
 from sma_gym import physics
 from sma_gym._coerce import is_integer, is_real
+from sma_gym.disturbances import DisturbanceDriver, Disturbances, check_disturbances
 from sma_gym.env_kernel import (
     NOISE_CHUNK,
     WEIGHT,
@@ -24,6 +25,7 @@ from sma_gym.env_kernel import (
     refill_noise,
     step_flags,
 )
+from sma_gym.model_terms import SLOT
 from sma_gym.params import SMAArmParams, as_params
 from sma_gym.randomization import check_randomize, draw_params, episode_plant
 from sma_gym.rewards import RewardWeights, as_reward_weights, reward_value
@@ -119,6 +121,7 @@ class EnvSettings:
     reward_weights: RewardWeights
     terminate_on_over_temperature: bool
     render_mode: str | None
+    disturbances: Disturbances | None = None
 
     @classmethod
     def create(cls, **kwargs: Any) -> EnvSettings:
@@ -131,7 +134,7 @@ class EnvSettings:
     @classmethod
     def _validate(
         cls, params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
-        terminate_on_over_temperature, render_mode, max_episode_steps=None,
+        terminate_on_over_temperature, render_mode, max_episode_steps=None, disturbances=None,
     ) -> EnvSettings:  # fmt: skip
         params = as_params(params)
         dt = _check_period("dt", dt)
@@ -172,6 +175,7 @@ class EnvSettings:
             reward_weights=weights,
             terminate_on_over_temperature=bool(terminate_on_over_temperature),
             render_mode=render_mode,
+            disturbances=check_disturbances(disturbances, dt),
         )
 
     def with_time_limit(self, max_episode_steps: int | None) -> EnvSettings:
@@ -336,11 +340,16 @@ class SMAArmEnv(gym.Env):
     (low, high)} pairs of real numbers, low ≤ high, drawn at each reset as in Starting State),
     `reward` (RewardWeights or dict), `terminate_on_over_temperature` (True), `render_mode`
     ("rgb_array", 400×400 px frames at `metadata["render_fps"]` = 1/dt, so videos play in real
-    time; `gym.make` adds "human" and "rgb_array_list"). Reset options: `{"state": [θ, ω, T, σ, ξ]}`,
-    `{"reference": θ_ref}` (a constant reference for the episode, or a `sma_gym.Reference` profile).
+    time; `gym.make` adds "human" and "rgb_array_list"), `disturbances` (a list of dicts: an
+    external torque step, impulse or white noise on the joint, a supply sag, a sensor-bias drift,
+    see `sma_gym.disturbances`; then `info["disturbance"]` = [τ_ext over the last step (N m),
+    supply factor over it, sensor bias of this observation (rad)]). Reset options:
+    `{"state": [θ, ω, T, σ, ξ]}`, `{"reference": θ_ref}` (a constant reference for the episode,
+    or a `sma_gym.Reference` profile).
 
     Random streams: each reset draws three child seeds from `self.np_random`, one for the
-    parameter draw, one for the reference and one for the measurement noise.
+    parameter draw, one for the reference and one for the measurement noise, then one per
+    white-noise disturbance.
 
     ## Version History
 
@@ -365,10 +374,12 @@ class SMAArmEnv(gym.Env):
         terminate_on_over_temperature: bool = True,
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
+        disturbances: list[Mapping[str, Any]] | None = None,
     ) -> None:
         s = EnvSettings._validate(
             params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
             terminate_on_over_temperature, render_mode, max_episode_steps=max_episode_steps,
+            disturbances=disturbances,
         )  # fmt: skip
         self.settings = s
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / s.dt}
@@ -391,6 +402,7 @@ class SMAArmEnv(gym.Env):
         self._mem = physics.initial_memories(self._x, self._core)
         self._noise_rng: np.random.Generator | None = None
         self._noise = np.zeros(2 * NOISE_CHUNK)  # two blocks of draws (sma_gym.env_kernel)
+        self._noise_draws = self._noise.tolist()  # the same as floats, which the step reads faster
         self._k = 0
         self._reference = Reference.constant(self.params.theta_cold)
         self._ref_values = np.zeros(1)
@@ -398,6 +410,7 @@ class SMAArmEnv(gym.Env):
         self._truncate_at = s.max_steps  # the step this env truncates at (NO_TRUNCATION: TimeLimit's)
         self._voltage = 0.0
         self._xi_rate = 0.0
+        self._disturbance = None if s.disturbances is None else DisturbanceDriver(s.disturbances, 1)
 
     # ------------------------------------------------------------------------------------
     @property
@@ -424,6 +437,10 @@ class SMAArmEnv(gym.Env):
         self._reference, self._ref_values = episode.reference, episode.ref_values
         self._noise_rng, self._task_seed = episode.noise_rng, episode.task_seed
         fill_noise(self._noise, self._noise_rng)
+        self._noise_draws = self._noise.tolist()
+        if self._disturbance is not None:  # its child seeds after the episode's three
+            self._core = self._core.copy()  # the slots change per step: never the shared nominal vector
+            self._disturbance.reset_arm(0, self.np_random, self._core)
         self._k = 0
         self._voltage = 0.0
         self._xi_rate = 0.0
@@ -436,25 +453,31 @@ class SMAArmEnv(gym.Env):
         voltage = self._applied_voltage(action)
         self._voltage = voltage
         x, p = self._x, self.episode_params
+        if self._disturbance is not None:
+            self._disturbance.before_step(np.array([self._k]), self._core[None])
         self._xi_rate = physics.advance(x, self._mem, voltage, self.n_substeps, self.sim_dt, self._core)
         self._k = k = self._k + 1
+        state = x.tolist()  # plain floats: the rules below run faster on them than on numpy scalars
         finite, terminated, truncated = step_flags(
-            x, k, p.T_max, self._truncate_at, self.terminate_on_over_temperature
+            state, k, p.T_max, self._truncate_at, self.terminate_on_over_temperature
         )
         if not finite:
             raise RuntimeError(f"the plant state became non-finite: {x!r} after V={voltage}")
         if k % NOISE_CHUNK == 0:
             refill_noise(self._noise, self._noise_rng, k)
+            self._noise_draws = self._noise.tolist()
+        if self._disturbance is not None:
+            self._disturbance.after_step(np.array([k]), np.ones(1, dtype=np.bool_))
         terminated = bool(terminated)
         ref = self._reference_now()
-        error = x[0] - ref
-        reward = reward_value(error, voltage, x[2], terminated, *self._reward_terms, p.V_max, p.T_max)
+        error = state[0] - ref
+        reward = reward_value(error, voltage, state[2], terminated, *self._reward_terms, p.V_max, p.T_max)
         return self._observation(ref), reward, terminated, truncated, self._info(ref)
 
     # ------------------------------------------------------------------------------------
     def _applied_voltage(self, action) -> float:
         if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
-            v = float(action[0])  # the common case, without the float64 copy (same value)
+            v = action.item(0)  # the common case, without the float64 copy (same value)
         else:
             expected = f"a numeric array of shape (1,): the voltage in V, in [0, {self.episode_params.V_max}]"
             a = real_array(action, "action", expected)
@@ -495,7 +518,7 @@ class SMAArmEnv(gym.Env):
                 self._extend_reference(k)
             else:
                 k = reference_index(k, len(self._ref_values) - 1)
-        return float(self._ref_values[k])
+        return self._ref_values.item(k)
 
     def _extend_reference(self, k: int) -> None:
         """Redraw the task's reference from its seed for a horizon doubled until it covers step
@@ -511,20 +534,24 @@ class SMAArmEnv(gym.Env):
         self._ref_values = self._reference(np.arange(steps + 1) * self.dt)
 
     def _observation(self, ref: float) -> np.ndarray:
-        measured = observation_of(self._x[0], self._noise, self._k, self.measurement_noise_std, ref)
-        return np.array(measured, dtype=np.float32)
+        theta, bias = self._x.item(0), self._core.item(SLOT.SENSOR_BIAS)  # floats
+        measured = observation_of(theta, self._noise_draws, self._k, self.measurement_noise_std, ref, bias)
+        return np.array(measured, np.float32)
 
     def _info(self, ref: float) -> dict[str, Any]:
         x, p = self._x, self.episode_params
-        return {
+        info = {
             "state": x.copy(),
             "martensite_rate": self._xi_rate,
             "reference": ref,
             "voltage": self._voltage,
             "time": self._k * self.dt,
-            "over_temperature": bool(x[2] > p.T_max),
-            "over_stress": bool(x[3] > p.sigma_max),
+            "over_temperature": x.item(2) > p.T_max,
+            "over_stress": x.item(3) > p.sigma_max,
         }
+        if self._disturbance is not None:
+            info["disturbance"] = self._disturbance.values[0].copy()
+        return info
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -9,8 +9,8 @@ normal draws: step k reads draw k mod NOISE_CHUNK of block (k // NOISE_CHUNK) mo
 :func:`refill_noise` refills the other block when step k enters a new one.
 
 The batched arrays are named by what they hold, their columns by ``EPISODE_LIMIT``,
-``STEP_OUTPUT`` and ``STEP_FLAG``; the arguments of :func:`step_batch` are ``StepArgs``, in the
-order whose positions ``STEP_ARG`` names.
+``STEP_OUTPUT``, ``STEP_FLAG`` and ``PLANT_OBSERVATION``; the arguments of :func:`step_batch`
+are ``StepArgs``, in the order whose positions ``STEP_ARG`` names.
 """
 
 from __future__ import annotations
@@ -22,12 +22,14 @@ from collections import namedtuple
 import numba
 import numpy as np
 
+from sma_gym.model_terms import SLOT
 from sma_gym.physics import advance
 from sma_gym.rewards import RewardWeights, reward_value
 
 __all__ = [
     "EPISODE_LIMIT",
     "NOISE_CHUNK",
+    "PLANT_OBSERVATION",
     "STEP_ARG",
     "STEP_FLAG",
     "STEP_OUTPUT",
@@ -58,6 +60,8 @@ EPISODE_LIMIT = _columns("EpisodeLimitColumns", ("v_max", "t_max", "max_steps"))
 STEP_OUTPUT = _columns("StepOutputColumns", ("xi_rate", "reward"))
 # step_flags (N, 3) bool: the state is finite, the episode terminated, it truncated
 STEP_FLAG = _columns("StepFlagColumns", ("finite", "terminated", "truncated"))
+# observations (N, 2) float32: the measured angle θ + noise (rad), θ_ref (rad)
+PLANT_OBSERVATION = _columns("PlantObservationColumns", ("measured_angle", "reference"))
 # weights (len(WEIGHT),): the RewardWeights fields, in the order of reward_value
 WEIGHT = _columns("WeightColumns", tuple(f.name for f in dataclasses.fields(RewardWeights)))
 
@@ -80,12 +84,14 @@ def step_flags(x, k, t_max, max_steps, terminate):
     return finite, finite and x[2] > t_max and terminate, k >= max_steps
 
 
-def observation_of(theta, noise, k, noise_std, ref):
-    """The observation [θ + noise_std·w_k, θ_ref] (rad) at step k, each clipped to [−π, π]
+def observation_of(theta, noise, k, noise_std, ref, bias=0.0):
+    """The observation [θ + bias + noise_std·w_k, θ_ref] (rad) at step k, each clipped to [−π, π]
     (before the float32 cast, which gives the float32 of clipping after); w_k is draw k mod
     NOISE_CHUNK of block (k // NOISE_CHUNK) mod 2 of the two-block buffer ``noise``
-    (2 NOISE_CHUNK,), that is its entry k mod 2 NOISE_CHUNK."""
-    measured = theta + noise_std * noise[k % noise.shape[0]]
+    (2 NOISE_CHUNK,) (an array, or its values as a list), that is its entry k mod 2 NOISE_CHUNK;
+    ``bias`` (rad) is the sensor bias (the plant vector's SENSOR_BIAS, 0 without disturbances:
+    then θ + 0 is θ exactly)."""
+    measured = theta + bias + noise_std * noise[k % len(noise)]
     pi = math.pi
     return min(max(measured, -pi), pi), min(max(ref, -pi), pi)
 
@@ -117,20 +123,26 @@ _reward_value = _jit(reward_value)
 
 
 @_jit
-def observe_env(i, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now):
-    """The observation of arm ``i`` at its step ``step[i]`` (:func:`observation_of`), into
-    ``observations[i]`` (float32) and ``ref_now[i]`` (θ_ref, rad, float64)."""
+def observe_env(i, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now, plant):
+    """The observation of arm ``i`` at its step ``step[i]`` (:func:`observation_of`, with the
+    sensor bias of ``plant[i]``), into ``observations[i]`` (float32) and ``ref_now[i]`` (θ_ref,
+    rad, float64)."""
     k = step[i]
     ref = ref_values[i, _reference_index(k, int(episode_limits[i, EPISODE_LIMIT.max_steps]))]
     ref_now[i] = ref
-    observations[i, 0], observations[i, 1] = _observation_of(state[i, 0], noise[i], k, noise_std, ref)
+    bias = plant[i, SLOT.SENSOR_BIAS]
+    measured, reference = _observation_of(state[i, 0], noise[i], k, noise_std, ref, bias)
+    observations[i, PLANT_OBSERVATION.measured_angle] = measured
+    observations[i, PLANT_OBSERVATION.reference] = reference
 
 
 @_jit
-def observe_rows(rows, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now):
+def observe_rows(rows, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now,
+                 plant):  # fmt: skip
     """:func:`observe_env` for the arms ``rows`` (after resets)."""
     for i in rows:
-        observe_env(i, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now)
+        observe_env(i, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now,
+                    plant)  # fmt: skip
 
 
 @_jit
@@ -164,7 +176,7 @@ def step_env(i, state, memories, voltage, active, n_substeps, sim_dt, plant, epi
     step_flags[i, STEP_FLAG.finite] = finite
     step_flags[i, STEP_FLAG.terminated] = terminated
     step_flags[i, STEP_FLAG.truncated] = truncated
-    observe_env(i, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now)
+    observe_env(i, state, noise, step, ref_values, episode_limits, noise_std, observations, ref_now, plant)
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)

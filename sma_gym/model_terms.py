@@ -43,6 +43,10 @@ PLANT_SLOTS = (
     ("K_S", "spring stiffness k_s, N m/rad", lambda q: q.k_s),
     ("THETA_S0", "spring rest angle, rad", lambda q: q.theta_s0),
     ("AREA_R", "wire cross-section times pulley radius A r, m³", lambda q: q.cross_section * q.r),
+    # disturbances (sma_gym.disturbances): nominal here, set per step by an env that has some
+    ("EXTERNAL_TORQUE", "external torque on the joint, + lifts, N m", lambda q: 0.0),
+    ("SUPPLY_FACTOR", "supply factor: the wire sees this times the commanded V, –", lambda q: 1.0),
+    ("SENSOR_BIAS", "bias added to the measured angle, rad", lambda q: 0.0),
 )
 SLOT = namedtuple("PlantSlots", [name for name, _, _ in PLANT_SLOTS])(*range(len(PLANT_SLOTS)))
 N_PLANT = len(PLANT_SLOTS)
@@ -55,8 +59,9 @@ def plant_vector(params) -> np.ndarray:
 
 # Heat balance -----------------------------------------------------------------------------------
 def joule_heating(V, p):
-    """Joule heating V²/R (W) at V (V)."""
-    return V * V * p[SLOT.INV_R]
+    """Joule heating (s V)²/R (W) at the commanded V (V), s the supply factor (1 nominally)."""
+    V_wire = V * p[SLOT.SUPPLY_FACTOR]
+    return V_wire * V_wire * p[SLOT.INV_R]
 
 
 def convection_coefficient(T, p):
@@ -111,10 +116,10 @@ def load_torque_dtheta(theta, p):
 
 
 def angular_acceleration(theta, omega, sigma, p):
-    """ω̇ (rad/s²) = [A r max(σ, 0) − (b + c_s) ω − m g r_load cos θ − k_s (θ − θ_s0)] / J."""
+    """ω̇ (rad/s²) = [A r max(σ, 0) − (b + c_s) ω − m g r_load cos θ − k_s (θ − θ_s0) + τ_ext] / J."""
     torque = (
         wire_torque(sigma, p) - p[SLOT.DAMPING] * omega - gravity_torque(theta, p) - spring_torque(theta, p)
-    )
+    ) + p[SLOT.EXTERNAL_TORQUE]
     return torque * p[SLOT.INV_J]
 
 

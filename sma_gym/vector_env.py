@@ -23,7 +23,9 @@ from gymnasium.vector.utils import batch_space
 
 from sma_gym import env_kernel, physics
 from sma_gym._coerce import is_integer
+from sma_gym.disturbances import DisturbanceDriver
 from sma_gym.env import REFERENCE_MARGIN_RAD, RENDER_MODES, EnvSettings, new_episode, real_array
+from sma_gym.model_terms import STATE
 from sma_gym.statics import reachable_range
 
 __all__ = ["PARALLEL_MIN_ENVS", "SMAArmVectorEnv"]
@@ -135,6 +137,8 @@ class SMAArmVectorEnv(VectorEnv):
         self._everyone = np.ones(n, dtype=np.bool_)  # read-only: the kernels' mask when all step
         self._no_one = np.zeros(n, dtype=np.bool_)  # read-only
         self._kernel = env_kernel.step_batch if n >= PARALLEL_MIN_ENVS else env_kernel.step_batch_serial
+        self._step_args: tuple | None = None  # the kernel's arguments when every arm steps (_plant_args)
+        self._disturbance = None if s.disturbances is None else DisturbanceDriver(s.disturbances, n)
 
     # ------------------------------------------------------------------------------------
     @property
@@ -210,6 +214,8 @@ class SMAArmVectorEnv(VectorEnv):
         self._ref_values[i] = ep.ref_values
         self._noise_rngs[i] = ep.noise_rng
         env_kernel.fill_noise(self._noise[i], ep.noise_rng)
+        if self._disturbance is not None:  # its child seeds after the episode's (as SMAArmEnv.reset)
+            self._disturbance.reset_arm(i, self._rng(i), self._core[i])
         self._k[i] = 0
         self._voltage[i] = 0.0
         self._step_outputs[i] = 0.0
@@ -236,6 +242,8 @@ class SMAArmVectorEnv(VectorEnv):
         else:
             restart, active = self._no_one, self._everyone
             self._voltage[:] = voltage
+        if self._disturbance is not None:
+            self._disturbance.before_step(self._k, self._core)
         self._advance_arms(active)
         finite = self._step_flags[:, FLAG.finite]
         if not finite.all():
@@ -248,6 +256,8 @@ class SMAArmVectorEnv(VectorEnv):
         truncated = self._step_flags[:, FLAG.truncated].copy()
         ended = terminated | truncated
         self._refresh_noise(active)
+        if self._disturbance is not None:
+            self._disturbance.after_step(self._k, active)
 
         final = None
         if mode == AutoresetMode.SAME_STEP and ended.any():
@@ -282,7 +292,13 @@ class SMAArmVectorEnv(VectorEnv):
 
     def _plant_args(self, active: np.ndarray) -> tuple:
         """The arguments of :func:`sma_gym.env_kernel.step_batch` for one step of the arms ``active``
-        (a plain tuple in the order of ``env_kernel.StepArgs``)."""
+        (a plain tuple in the order of ``env_kernel.StepArgs``). Built once for all arms: the arrays
+        are this env's own, updated in place, never rebound."""
+        if self._step_args is None:
+            self._step_args = self._new_plant_args(self._everyone)
+        return self._step_args if active is self._everyone else self._new_plant_args(active)
+
+    def _new_plant_args(self, active: np.ndarray) -> tuple:
         return tuple(env_kernel.StepArgs(
             state=self._x, memories=self._mem, voltage=self._voltage, active=active,
             n_substeps=self.n_substeps, sim_dt=self.sim_dt, plant=self._core,
@@ -297,13 +313,12 @@ class SMAArmVectorEnv(VectorEnv):
         self._kernel(*self._plant_args(active))
 
     def _applied_voltages(self, actions) -> np.ndarray:
-        expected = f"a numeric array of shape ({self.num_envs}, 1) (voltage in V per arm)"
         if type(actions) is np.ndarray and actions.dtype.kind == "f":
             a = actions.astype(np.float64, copy=False)  # the common case
         else:
-            a = real_array(actions, "actions", expected)
+            a = real_array(actions, "actions", self._expected_actions())
         if a.shape != (self.num_envs, 1):
-            raise ValueError(f"actions must be {expected}, got shape {a.shape}")
+            raise ValueError(f"actions must be {self._expected_actions()}, got shape {a.shape}")
         v = a[:, 0]
         if not np.isfinite(v).all():
             i = int(np.flatnonzero(~np.isfinite(v))[0])
@@ -313,19 +328,22 @@ class SMAArmVectorEnv(VectorEnv):
             )
         return np.minimum(np.maximum(v, 0.0), self._episode_limits[:, LIMIT.v_max])
 
+    def _expected_actions(self) -> str:
+        return f"a numeric array of shape ({self.num_envs}, 1) (voltage in V per arm)"
+
     def _refresh_noise(self, stepped: np.ndarray) -> None:
         """Refill, for every stepped arm that has just entered a new noise block, the other block
         with the next NOISE_CHUNK draws of its noise stream (the block after this one)."""
-        due = stepped & (self._k % env_kernel.NOISE_CHUNK == 0)
+        due = self._k % env_kernel.NOISE_CHUNK == 0
         if due.any():
-            for i in np.flatnonzero(due):
+            for i in np.flatnonzero(due & stepped):
                 env_kernel.refill_noise(self._noise[i], self._noise_rngs[i], int(self._k[i]))
 
     def _observe(self, rows: np.ndarray) -> None:
         """The observations of the arms ``rows`` at their present step (after resets)."""
         env_kernel.observe_rows(
             rows, self._x, self._noise, self._k, self._ref_values, self._episode_limits,
-            self.settings.measurement_noise_std, self._obs, self._ref_now,
+            self.settings.measurement_noise_std, self._obs, self._ref_now, self._core,
         )  # fmt: skip
 
     def _plant_observations(self, rows: np.ndarray | None = None) -> np.ndarray:
@@ -336,18 +354,21 @@ class SMAArmVectorEnv(VectorEnv):
         return self._plant_observations()
 
     def _infos(self) -> dict[str, Any]:
+        x = self._x
         info = {
-            "state": self._x.copy(),
+            "state": x.copy(),
             "martensite_rate": self._step_outputs[:, OUTPUT.xi_rate].copy(),
             "reference": self._ref_now.copy(),
             "voltage": self._voltage.copy(),
             "time": self._k * self.dt,
-            "over_temperature": self._x[:, 2] > self._episode_limits[:, LIMIT.t_max],
-            "over_stress": self._x[:, 3] > self._sigma_max,
+            "over_temperature": x[:, STATE.TEMPERATURE] > self._episode_limits[:, LIMIT.t_max],
+            "over_stress": x[:, STATE.STRESS] > self._sigma_max,
         }
-        every = np.ones(self.num_envs, dtype=np.bool_)
-        for key in INFO_KEYS:
-            info[f"_{key}"] = every.copy()
+        masks = np.ones((len(INFO_KEYS) + 1, self.num_envs), dtype=np.bool_)  # one all-True row per key
+        for key, mask in zip(INFO_KEYS, masks, strict=False):
+            info[f"_{key}"] = mask
+        if self._disturbance is not None:
+            info["disturbance"], info["_disturbance"] = self._disturbance.values.copy(), masks[-1]
         return info
 
     def render(self) -> tuple[np.ndarray, ...] | None:

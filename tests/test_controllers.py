@@ -12,6 +12,7 @@ import controllers
 from controllers.base import read_estimate
 from controllers.design_model import branch_curve, linearise, operating_point, reduce_stress
 from controllers.state_feedback import DEFAULT_POLES, DEFAULT_Q, DEFAULT_R
+from sma_gym import model
 from sma_gym.env import SMAArmEnv
 from sma_gym.params import SMAArmParams
 from sma_gym.tasks import Reference
@@ -108,6 +109,31 @@ def test_gains_solve_the_riccati_equation_and_place_the_poles(lqr, pole_placemen
     for d in pole_placement.designs:
         eig = np.linalg.eigvals(d.Phi - d.Gamma @ d.K)
         np.testing.assert_allclose(np.sort_complex(eig), z, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("branch", ["heating", "cooling"])
+def test_linearisation_equals_central_differences_of_the_plant_rates(branch):
+    # independent of model.jacobian: central differences of model.rates taken here, about the
+    # point linearise documents (the holding power offset 0.5 % in the branch's direction)
+    p = SMAArmParams()
+    op = operating_point(p, 0.05, branch)
+    A, B = linearise(p, op)
+    plant, code = p.plant_vector(), model.HEATING if branch == "heating" else model.COOLING
+    u0 = op.power * (1.005 if branch == "heating" else 0.995)
+
+    def f(x, u, branch=code):
+        return np.array(model.rates(*x, math.sqrt(u), branch, op.memory, plant)[:4])
+
+    for j, step in enumerate((1e-6, 1e-6, 1e-5, 10.0)):  # rad, rad/s, °C, Pa
+        dx = np.zeros(4)
+        dx[j] = step
+        column = (f(op.state + dx, u0) - f(op.state - dx, u0)) / (2 * step)
+        np.testing.assert_allclose(A[:, j], column, rtol=1e-6, atol=1e-9 * np.abs(A).max())
+    du = 1e-6 * op.power
+    column = (f(op.state, u0 + du) - f(op.state, u0 - du)) / (2 * du)
+    np.testing.assert_allclose(B[:, 0], column, rtol=1e-6, atol=1e-12)
+    off = (f(op.state, u0 + du, model.NO_BRANCH) - f(op.state, u0 - du, model.NO_BRANCH)) / (2 * du)
+    assert abs(B[3, 0] - off[3]) > 0.1 * abs(off[3])  # the branch is active there: it changes ∂σ̇/∂u
 
 
 def test_reduced_linearisation_is_controllable_and_matches_the_plant():

@@ -342,7 +342,7 @@ def test_wrapper_rejects_bad_observer_and_non_arm_envs():
 def test_reproduce_writes_figures_and_tables(tmp_path):
     from training.cli import main
 
-    assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch"]) == 0
+    assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch", "--no-sweep"]) == 0
     for name in ("fig3_states.png", "fig4_errors.png", "fig5_unknown_input.png", "rmse.md", "rmse.csv"):
         assert (tmp_path / name).stat().st_size > 0
     rows = list(csv.DictReader((tmp_path / "rmse.csv").open(encoding="utf-8")))
@@ -542,3 +542,61 @@ def test_estimation_metrics_on_hand_made_errors():
     assert m["theta_deg_max"] == pytest.approx(0.5729578, rel=1e-6)
     assert m["d_corr"] == pytest.approx(1.0, abs=1e-3)
     assert m["events"] == 2 and m["finite"]
+
+
+def test_pwm_profile_steps_through_its_duty_cycles():
+    from observers.study import PWM_PERIOD, pwm_voltage
+
+    t = np.arange(0.0, 80.0, 0.01)
+    v = pwm_voltage(t)
+    assert set(np.unique(v)) == {0.0, 5.0}
+    for start, end, duty in ((1.0, 2.5, 0.5), (3.0, 25.0, 0.04), (25.0, 35.0, 0.06), (45.0, 65.0, 0.02)):
+        window = (t >= start) & (t < end - 1e-9)
+        assert np.mean(v[window] == 5.0) == pytest.approx(duty, abs=0.01), (start, duty)
+    assert not v[t < 1.0].any() and not v[(t >= 35.0) & (t < 45.0)].any() and not v[t >= 65.0].any()
+    assert PWM_PERIOD == 0.5
+
+
+def test_sweep_cases_and_tables():
+    from observers.study import SWEEP_FIELDS, sweep_cases
+    from training.reproduce import sweep_tables
+
+    cases = sweep_cases()
+    assert [c[2] for c in cases[:3]] == [-3.0, 0.0, 3.0] and len(cases) == 3 + 2 * len(SWEEP_FIELDS)
+    assert {name for _, factors, _ in cases for name in factors} == set(SWEEP_FIELDS)
+    metric = {"theta_deg": 0.1, "T": 1.25, "sigma_MPa": 2.0, "cover_theta": 0.9, "cover_T": 0.95,
+              "cover_sigma": 1.0, "events": 0}  # fmt: skip
+    records = [
+        {"profile": p, "case": c, "estimator": e, **metric, "T": t}
+        for p in ("paper", "pwm") for c, t in (("a", 1.0), ("b", 2.5)) for e in ("X", "Y")
+    ]  # fmt: skip
+    md, csv_text, summary = sweep_tables(records)
+    assert md.count("\n") == 2 + len(records) and csv_text.count("\n") == 1 + len(records)
+    assert "| b | 2.50 | 2.50 |" in summary and summary.count("pwm profile") == 2
+
+
+def test_coverage_counts_errors_inside_two_deviations():
+    from observers.study import coverage
+
+    t = np.array([0.5, 1.5, 2.5, 3.5])
+    state = np.zeros((4, 5))
+    estimate = np.zeros((4, 5))
+    estimate[:, 2] = [0.0, 1.9, 2.1, -3.0]  # T errors against std 1 °C: inside, inside, out, out
+    run = type("Run", (), {"t": t, "state": state})()
+    out = coverage({"estimate": estimate, "std": np.ones((4, 4))}, run)
+    assert out == {"cover_theta": 1.0, "cover_T": 0.5, "cover_sigma": 1.0}
+    assert coverage({"estimate": estimate, "std": np.ones((4, 4))}, run, skip=2.0)["cover_T"] == 0.0
+
+
+@pytest.mark.slow
+def test_reproduce_writes_the_sweep(tmp_path):
+    from observers.study import SWEEP_PROFILES, sweep_cases
+    from training.cli import main
+
+    assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch"]) == 0
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open(encoding="utf-8")))
+    assert len(rows) == len(SWEEP_PROFILES) * len(sweep_cases()) * len(STUDY_ROWS)
+    ui = {r["case"]: float(r["T"]) for r in rows if r["estimator"] == UI and r["profile"] == "paper"}
+    # the +3 °C start cancels EKF-UI's in-band drag of T̂; from the true T or −3 °C it is worse
+    assert ui["nominal, T̂ start +3 °C"] < ui["nominal, T̂ start +0 °C"] < ui["nominal, T̂ start -3 °C"]
+    assert (tmp_path / "sweep_summary.md").read_text(encoding="utf-8").count("profile:") == 4

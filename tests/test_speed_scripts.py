@@ -16,6 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import bench_speed  # noqa: E402
+import compare_commits  # noqa: E402
 
 
 def test_quick_benchmark_writes_json_and_markdown(tmp_path):
@@ -40,6 +41,31 @@ def test_quick_benchmark_writes_json_and_markdown(tmp_path):
     assert text in updated
     with pytest.raises(ValueError, match="no <!-- bench_speed results -->"):
         bench_speed.update_doc(out.with_suffix(".json"), text)
+
+
+def test_compare_commits_worker_times_every_row_of_its_own_checkout():
+    spec = {"scalar_steps": 200, "sizes": [1], "budget": 10, "sync": True, "sync_budget": 6, "repeats": 2}
+    rows = compare_commits.worker(ROOT, spec)
+    for env in ("Pendulum-v1", "SMAArm-v0", "SMAArmEstimated-v0"):
+        assert rows[f"scalar {env} steps/s"] > 0 and rows[f"scalar {env} steps per CPU-s"] > 0
+    ratio = rows["scalar SMAArmEstimated-v0 steps per CPU-s"] / rows["scalar Pendulum-v1 steps per CPU-s"]
+    assert rows["scalar SMAArmEstimated-v0 vs Pendulum-v1 (steps per CPU-s)"] == ratio
+    for env in ("SMAArm-v0", "SMAArmEstimated-v0"):
+        assert rows[f"vector {env} N=1 env-steps/s"] > 0 and rows[f"sync {env} N=1 env-steps/s"] > 0
+    with pytest.raises(RuntimeError, match="not the sma_gym of"):  # sma_gym is this checkout's already
+        compare_commits.worker(ROOT / "benchmarks", spec)
+
+
+def test_compare_commits_table_marks_rows_slower_than_the_tolerance():
+    best = {
+        "old": {"scalar X vs Pendulum-v1 (steps/s)": 1.0, "vector Y N=1 env-steps/s": 1000.0},
+        "new": {"scalar X vs Pendulum-v1 (steps/s)": 1.1, "vector Y N=1 env-steps/s": 940.0},
+    }
+    table = compare_commits.markdown(best, 0.05, "cmd")
+    assert "| scalar X vs Pendulum-v1 (steps/s) | 1.000× | 1.100× | 1.100 |" in table
+    assert "| vector Y N=1 env-steps/s | 1,000 | 940 | 0.940 **slower** |" in table
+    assert table.endswith("slower than it: vector Y N=1 env-steps/s (new).")
+    assert "slower than it: none." in compare_commits.markdown(best, 0.07, "cmd")
 
 
 def test_import_is_light_and_fast():

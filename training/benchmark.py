@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -28,7 +29,7 @@ from pathlib import Path
 
 from sma_gym._io import write_text
 from sma_gym.plotting import save_figure
-from training.cli import UsageError, add_out_argument, fraction, names, nonnegative_int
+from training.cli import UsageError, add_out_argument, fraction, names, nonnegative_int, positive_int
 
 HELP = "run every controller (and saved RL policy) on the standard scenarios; write tables and plots"
 
@@ -40,12 +41,14 @@ WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (t
 
 @dataclass(frozen=True)
 class Job:
-    """One benchmark run: controller name, scenario name, seed, time scale of the scenario."""
+    """One benchmark run: controller name, scenario name, seed, time scale of the scenario, and
+    ``plant``: (field, value) overrides of the scenario's plant (the robustness study's draws)."""
 
     controller: str
     scenario: str
     seed: int = 0
     scale: float = 1.0
+    plant: tuple[tuple[str, float], ...] = ()
 
 
 def nominal_params():
@@ -57,13 +60,16 @@ def nominal_params():
 def scenario_env_kwargs(scenario) -> dict:
     """The env keywords that a scenario sets: its plant, noise and length, no T_max termination
     (the benchmark measures the time above T_max instead), the reference given at reset."""
-    return {
+    kwargs = {
         "task": "hold",
         "episode_seconds": scenario.seconds,
         "params": nominal_params().replace(**scenario.plant),
         "measurement_noise_std": scenario.noise_std,
         "terminate_on_over_temperature": False,
     }
+    if scenario.disturbances:
+        kwargs["disturbances"] = list(scenario.disturbances)
+    return kwargs
 
 
 def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
@@ -140,6 +146,10 @@ def run_scenario(controller, scenario, env, seed: int = 0):
     traj = run_episode(env, controller, seed, {"reference": scenario.reference})
     p = env.unwrapped.episode_params
     metrics = episode_metrics(traj, scenario.steps, p.resistance, p.T_max, p.sigma_max, env.unwrapped.dt)
+    if scenario.events:
+        from training.scenarios import recovery
+
+        metrics["recovery"] = recovery(scenario, metrics, traj, nominal_params())
     metrics["status"] = status(metrics)
     return metrics, traj
 
@@ -148,7 +158,10 @@ def job_scenario(job: Job):
     """The `Scenario` of ``job``: its name, seed and time scale, on the nominal model."""
     from training.scenarios import make_scenario
 
-    return make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
+    scenario = make_scenario(job.scenario, seed=job.seed, params=nominal_params(), scale=job.scale)
+    if not job.plant:
+        return scenario
+    return dataclasses.replace(scenario, plant={**scenario.plant, **dict(job.plant)})
 
 
 def timed_run(job: Job, scenario, controller, env):
@@ -162,15 +175,20 @@ def timed_run(job: Job, scenario, controller, env):
 
 
 def status(m: dict) -> str:
-    """ "ok" or what went wrong: over T_max, unbounded, a step that never settled to 0.5°."""
+    """ "ok" or what went wrong: over T_max, unbounded, a step that never settled to 0.5°; with
+    disturbance events (``m["recovery"]``), the first step only, then how each event recovered."""
+    from training.scenarios import recovery_notes
+
     problems = []
     if m["time_over_T_max_s"] > 0:
         problems.append("over T_max")
     if m["max_abs_error_deg"] > WORST_BOUNDED_DEG:
         problems.append("unbounded")
-    if math.isinf(m.get("settle_05_s", 0.0)):
+    events = m.get("recovery")
+    if math.isinf(m["per_step"][0]["settle_05_s"] if events else m.get("settle_05_s", 0.0)):
         problems.append("not settled")
-    return ", ".join(problems) or "ok"
+    text = ", ".join(problems) or "ok"
+    return "; ".join([text, *recovery_notes(events)]) if events else text
 
 
 def _run_job(job: Job):
@@ -178,11 +196,11 @@ def _run_job(job: Job):
     return timed_run(job, scenario, *build_controller(job.controller, scenario))
 
 
-def run_benchmark(jobs, workers: int = 2, progress=print):
+def run_benchmark(jobs, workers: int = 2, progress=print, run_job=_run_job):
     """Run ``jobs`` (a list of `Job`) on ``workers`` processes (1: in this process).
 
     Returns ``[(job, metrics, trajectory dict)]`` in the order of ``jobs``; ``progress`` gets one
-    line per finished job.
+    line per finished job; ``run_job`` (a module-level function, for the pool) runs one job.
     """
     from training.metrics import progress_line
 
@@ -200,12 +218,12 @@ def run_benchmark(jobs, workers: int = 2, progress=print):
 
     if workers == 1:
         for i, job in enumerate(jobs):
-            report(i, _run_job(job))
+            report(i, run_job(job))
     else:
         import multiprocessing
 
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_run_job, job): i for i, job in enumerate(jobs)}
+            futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
             from concurrent.futures import as_completed
 
             for fut in as_completed(futures):
@@ -338,7 +356,15 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(parser)
-    parser.add_argument("--controller", help="comma-separated controllers (default: all, RL policies too)")
+    parser.add_argument(
+        "--controller", "--controllers", dest="controller",
+        help="comma-separated controllers (default: all, RL policies too; --robustness: the classic ones)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--robustness", type=positive_int, metavar="N",
+        help="Monte Carlo instead: every controller on N plants drawn ±20 %% around the nominal one, on one "
+        "scenario (default staircase); writes robustness.md/.csv/.json/.png",
+    )  # fmt: skip
     add_out_argument(parser, "results/benchmark")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--no-plots", action="store_true", help="skip the per-scenario plots")
@@ -355,6 +381,7 @@ def command_line(args: argparse.Namespace) -> str:
         ("--seed", args.seed, 0),
         ("--jobs", args.jobs, 2),
         ("--scale", args.scale, 1.0),
+        ("--robustness", getattr(args, "robustness", None), None),
     ):
         if value != default:
             parts += [flag, str(value)]
@@ -367,6 +394,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.jobs < 1:
         raise UsageError(f"--jobs must be an integer >= 1, got {args.jobs}")
+    robustness = getattr(args, "robustness", None)
+    if robustness:
+        from training import robustness as study
+
+        scenario = args.scenario or study.DEFAULT_SCENARIO
+        known = list(CLASSIC) + list(policy_folders())
+        picked = list(CLASSIC) if args.controller is None else names(args.controller, known, "controller")
+        return study.run(args, picked, names(scenario, scenario_names(), "scenario"))
     scenarios = names(args.scenario, scenario_names(), "scenario")
     known = list(CLASSIC)
     if not args.no_rl:

@@ -28,6 +28,7 @@ __all__ = [
     "names",
     "nonnegative_int",
     "positive_float",
+    "positive_int",
 ]
 
 # subcommand -> module that implements it
@@ -37,6 +38,7 @@ COMMANDS = {
     "train": "training.train",
     "evaluate": "training.evaluate",
     "reproduce": "training.reproduce",
+    "sweep": "training.sweep",
 }
 EPILOG = (
     "Outputs go under the current directory unless --out names another folder: results/benchmark/, "
@@ -83,6 +85,11 @@ def _number(text: str, convert, ok, expected: str):
 def nonnegative_int(text: str) -> int:
     """argparse type: an integer >= 0 (a seed)."""
     return _number(text, int, lambda v: v >= 0, "an integer >= 0")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (a count)."""
+    return _number(text, int, lambda v: v >= 1, "an integer >= 1")
 
 
 def positive_float(text: str) -> float:

@@ -4,7 +4,10 @@ Writes to ``--out`` (default ``results/reproduce``): ``fig3_states.png`` (true v
 estimated θ, ω, T, σ), ``fig4_errors.png`` (estimation errors, EKF-UI and the plain EKF),
 ``fig5_unknown_input.png`` (ξ̇ vs d̂), ``rmse.md``/``rmse.csv`` (every estimator, nominal plant),
 ``mismatch.md``/``mismatch.csv`` (plant h0, k_s, m_load × 0.8 and × 1.2, observers nominal) and
-``transformation.md``/``.csv`` + ``transformation_errors.png`` (a sustained transformation).
+``transformation.md``/``.csv`` + ``transformation_errors.png`` (a sustained transformation),
+``sweep.md``/``sweep.csv`` (every estimator on the paper and PWM profiles, each of h0, r_e, c_p,
+k_s, m_load alone at × 0.8 and × 1.2, and T̂ started −3, 0, +3 °C off; RMSE after 20 s, ±2σ
+coverage) and ``sweep_summary.md`` (T and σ RMSE pivoted: case × estimator).
 The study itself is :func:`observers.study.run_study`.
 """
 
@@ -36,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_out_argument(parser, "results/reproduce")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="measurement-noise seed (default 0)")
     parser.add_argument("--no-mismatch", action="store_true", help="skip the ±20 %% mismatch runs")
+    parser.add_argument("--no-sweep", action="store_true", help="skip the mismatch and start-offset sweep")
 
 
 def tables(rows: list[tuple[str, dict[str, dict[str, float]]]], label: str) -> tuple[str, str]:
@@ -50,6 +54,43 @@ def tables(rows: list[tuple[str, dict[str, dict[str, float]]]], label: str) -> t
             md.append(f"| {scenario} | {name} | " + " | ".join(format(m[k], f) for k, _, f in COLUMNS) + " |")
             w.writerow([scenario, name, *(repr(m[k]) for k, _, _ in COLUMNS)])
     return f"{label}\n\n" + "\n".join(md) + "\n", buf.getvalue()
+
+
+SWEEP_COLUMNS = (
+    ("theta_deg", "θ RMSE (deg)", ".3f"),
+    ("T", "T RMSE (°C)", ".2f"),
+    ("sigma_MPa", "σ RMSE (MPa)", ".2f"),
+    ("cover_theta", "θ in ±2σ", ".2f"),
+    ("cover_T", "T in ±2σ", ".2f"),
+    ("cover_sigma", "σ in ±2σ", ".2f"),
+    ("events", "gated/reset steps", "d"),
+)
+
+
+def sweep_tables(records: list[dict]) -> tuple[str, str, str]:
+    """(Markdown, CSV, summary Markdown) of :func:`observers.study.run_sweep`'s records."""
+    head = ["profile", "case", "estimator", *(c[1] for c in SWEEP_COLUMNS)]
+    md = [f"| {' | '.join(head)} |", "|" + "---|" * len(head)]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["profile", "case", "estimator", *(c[0] for c in SWEEP_COLUMNS)])
+    for r in records:
+        cells = " | ".join(format(r[k], f) for k, _, f in SWEEP_COLUMNS)
+        md.append(f"| {r['profile']} | {r['case']} | {r['estimator']} | {cells} |")
+        w.writerow([r["profile"], r["case"], r["estimator"], *(repr(r[k]) for k, _, _ in SWEEP_COLUMNS)])
+    summary = []
+    estimators = list(dict.fromkeys(r["estimator"] for r in records))
+    for profile in dict.fromkeys(r["profile"] for r in records):
+        for key, what in (("T", "T RMSE (°C)"), ("sigma_MPa", "σ RMSE (MPa)")):
+            summary += [f"{what} after 20 s, {profile} profile:", ""]
+            summary += [f"| plant, start | {' | '.join(estimators)} |", "|" + "---|" * (len(estimators) + 1)]
+            cases = dict.fromkeys(r["case"] for r in records if r["profile"] == profile)
+            for case in cases:
+                chosen = (r for r in records if r["profile"] == profile and r["case"] == case)
+                by = {r["estimator"]: r[key] for r in chosen}
+                summary.append(f"| {case} | " + " | ".join(f"{by[e]:.2f}" for e in estimators) + " |")
+            summary.append("")
+    return "\n".join(md) + "\n", buf.getvalue(), "\n".join(summary)
 
 
 def plot_figures(result, out: Path) -> list[Path]:
@@ -179,6 +220,20 @@ def run(args: argparse.Namespace) -> int:
     write_text(out / "transformation.md", md)
     write_text(out / "transformation.csv", csv_text)
     print(md)
+    if not args.no_sweep:
+        from observers.study import run_sweep
+
+        md, csv_text, summary = sweep_tables(run_sweep(seed=args.seed))
+        label = (
+            "Mismatch and start-offset sweep (`sma-gym reproduce`): RMSE after 20 s, seed "
+            f"{config.seed}; each plant parameter alone × 0.8 / × 1.2 with T̂ started +3 °C off, and the "
+            "nominal plant with T̂ started −3, 0, +3 °C off (θ̂ +0.02 rad, σ̂ +5 MPa); share of all steps "
+            "inside ±2 reported standard deviations."
+        )
+        write_text(out / "sweep.md", f"{label}\n\n{md}")
+        write_text(out / "sweep.csv", csv_text)
+        write_text(out / "sweep_summary.md", summary)
+        print(summary)
     for path in [*plot_figures(result, out), plot_transformation(transformation, out)]:
         print(f"  figure: {path}")
     print(f"done in {time.perf_counter() - start:.1f} s; tables in {out}")

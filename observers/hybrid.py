@@ -1,0 +1,296 @@
+"""The hybrid EKF: the full plant model, its Liang–Rogers branch and memories, inside the filter.
+
+State ``x = [θ (rad), ω (rad/s), T (°C), σ (MPa), ξ (–), κ (–), λ (–)]``: the plant's five states
+(σ scaled to MPa, as in :mod:`observers.core`) and two thermal factors, each a random walk,
+
+    m_w c_p Ṫ = κ V²/R − λ h(T) A_s (T − T_amb),
+
+κ the heating-power factor (what a wrong r_e changes) and λ the loss factor (h0); a wrong c_p
+scales both alike. They enter :func:`sma_gym.model.rates` through the plant vector (1/R × κ,
+h0 and h2 × λ), so the filter's model is the plant's own, term for term.
+
+One control interval (:func:`hybrid_step`): ``n_substeps`` sub-steps, each the plant's
+:func:`sma_gym.physics.rk4_step` (branch chosen by :func:`sma_gym.model.select_branch` at the
+estimate and held, ξ clipped with σ moved by Ω Δξ, both memories re-based) on the mean, and
+P ← F P Fᵀ + Q_sub with F = I + hA + h²A²/2, A from :func:`sma_gym.model.jacobian` at the
+sub-step's start (the κ and λ columns from its ∂/∂V², the rates being affine in the heat flow).
+Then the measurement update (:func:`observers.core.correct`: H = [1, 0, …], Joseph form, gated
+as in the EKF family), ξ clipped to [0, 1], T kept near the major hysteresis loop
+(:func:`inside_major_loop`), κ and λ clipped to [``FACTOR_MIN``, ``FACTOR_MAX``], and the
+memories re-based at the corrected point, as the plant re-bases them after each step.
+
+``memory`` (``N_MEMORY``,): ``[ξ_M, ξ_A, d̂ (1/s), consecutive gated innovations]``; d̂ is the
+predicted mean ξ̇ over the last interval (the plant's ``info["martensite_rate"]``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from observers.core import _all_finite, correct
+from observers.kernel import EVENT_BAD_INPUT, EVENT_GATED, EVENT_NONE, EVENT_REINIT
+from sma_gym.model import HEATING, SLOT, convective_loss, jacobian, rebase_memories, select_branch
+from sma_gym.physics import rk4_step
+
+SIGMA_SCALE = 1e6  # Pa per scaled σ unit (MPa)
+N_STATES = 7
+THETA, OMEGA, TEMPERATURE, STRESS, MARTENSITE, HEAT_GAIN, LOSS_GAIN = range(N_STATES)
+N_PLANT_STATES = 5  # θ, ω, T, σ, ξ: the plant's own
+FACTOR_MIN, FACTOR_MAX = 0.7, 1.4  # bounds of κ and λ
+ENVELOPE_TOL = 0.05  # only where the band is steep: near ξ = 0 or 1 the loop is flat in ξ
+ENVELOPE_MARGIN = 2.0  # °C: how far T̂ may stand outside the major loop (ξ̂ and σ̂ have errors too)
+
+# memory layout
+MEMORY_XI_M, MEMORY_XI_A, MEMORY_D, MEMORY_REJECTED = 0, 1, 2, 3
+N_MEMORY = 4
+
+# the three arrays of `constants`
+SETTINGS, COUNTS, MODEL = 0, 1, 2
+# settings: scalars, then three blocks of N_STATES (Q per sub-step, P0 diagonal, x0)
+SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE = 0, 1, 2, 3, 4
+SET_BLOCKS = 5
+COUNT_SUBSTEPS, COUNT_MAX_REJECTIONS = 0, 1
+N_COUNTS = 2
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+def state_scale() -> np.ndarray:
+    """SI units per state unit (N_STATES,): 1, except ``SIGMA_SCALE`` Pa for σ."""
+    scale = np.ones(N_STATES)
+    scale[STRESS] = SIGMA_SCALE
+    return scale
+
+
+def make_constants(
+    dt: float,
+    n_substeps: int,
+    R: float,
+    gate: float,
+    max_rejections: int,
+    q_interval: np.ndarray,
+    p0_diag: np.ndarray,
+    x0: np.ndarray,
+    model: np.ndarray,
+    v_max: float,
+    heating_noise: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(settings, counts, model)`` of :func:`hybrid_step`; ``q_interval``, ``p0_diag``, ``x0``
+    scaled (N_STATES,). The per-interval Q is spread evenly over the sub-steps; ``heating_noise``
+    is the relative standard deviation of the Joule heating rate, white per sub-step."""
+    settings = np.zeros(SET_BLOCKS + 3 * N_STATES)
+    settings[SET_H] = dt / n_substeps
+    settings[SET_R] = R
+    settings[SET_GATE] = gate
+    settings[SET_VMAX] = v_max
+    settings[SET_HEAT_NOISE] = heating_noise
+    blocks = (np.asarray(q_interval, np.float64) / n_substeps, p0_diag, x0)
+    for k, block in enumerate(blocks):
+        settings[SET_BLOCKS + k * N_STATES : SET_BLOCKS + (k + 1) * N_STATES] = block
+    counts = np.zeros(N_COUNTS, dtype=np.int64)
+    counts[COUNT_SUBSTEPS] = n_substeps
+    counts[COUNT_MAX_REJECTIONS] = max_rejections
+    return settings, counts, np.ascontiguousarray(model, dtype=np.float64)
+
+
+@_jit
+def thermal_model(p, heat_gain, loss_gain, out):
+    """The plant vector ``p`` with 1/R × κ and h0, h2 × λ, into ``out``."""
+    for i in range(p.shape[0]):
+        out[i] = p[i]
+    out[SLOT.INV_R] = p[SLOT.INV_R] * heat_gain
+    out[SLOT.H0] = p[SLOT.H0] * loss_gain
+    out[SLOT.H2] = p[SLOT.H2] * loss_gain
+
+
+@_jit
+def system_matrix(plant_x, V, branch, memory, p, pw, A5, B5, A):
+    """A = ∂ẋ/∂x (N_STATES², scaled units) at the SI plant state ``plant_x`` (5,) on the held
+    branch, ``pw`` the thermal model: the plant block from :func:`sma_gym.model.jacobian`, the κ
+    and λ columns from its ∂/∂V² (the rates depend on the heat flow q = κV²/R − λ loss only)."""
+    jacobian(plant_x, V, branch, memory, pw, A5, B5)
+    for i in range(N_STATES):
+        for j in range(N_STATES):
+            A[i, j] = 0.0
+    for i in range(N_PLANT_STATES):
+        si = SIGMA_SCALE if i == STRESS else 1.0
+        for j in range(N_PLANT_STATES):
+            sj = SIGMA_SCALE if j == STRESS else 1.0
+            A[i, j] = A5[i, j] * sj / si
+        per_watt = B5[i] / pw[SLOT.INV_R] / si  # ∂rate_i/∂q
+        A[i, HEAT_GAIN] = per_watt * V * V * p[SLOT.INV_R]
+        A[i, LOSS_GAIN] = -per_watt * convective_loss(plant_x[TEMPERATURE], p)
+
+
+@_jit
+def matmul(A, B, out):
+    """out = A B for square matrices, in place."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
+@_jit
+def propagate_covariance(P, A, h, q_sub, omega_scaled, q_heating):
+    """P ← F P Fᵀ + Q_sub, F = I + hA + h²A²/2, in place (symmetric). Q_sub is diag(q_sub) plus
+    ``q_heating`` (°C²) on T, but for the transformation noise: ξ's variance q_sub[ξ] enters along
+    (δσ, δξ) = (Ω, 1) δξ, an unmodelled transformation moving σ by Ω δξ (``omega_scaled`` = Ω in
+    MPa)."""
+    n = P.shape[0]
+    F = np.empty((n, n))
+    matmul(A, A, F)
+    for i in range(n):
+        for j in range(n):
+            F[i, j] = h * A[i, j] + 0.5 * h * h * F[i, j] + (1.0 if i == j else 0.0)
+    FP = np.empty((n, n))
+    matmul(F, P, FP)
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(n):
+                s += FP[i, k] * F[j, k]
+            if i == j and i != MARTENSITE:
+                s += q_sub[i]
+            P[i, j] = s
+            P[j, i] = s
+    P[TEMPERATURE, TEMPERATURE] += q_heating
+    q_xi = q_sub[MARTENSITE]
+    P[MARTENSITE, MARTENSITE] += q_xi
+    P[STRESS, STRESS] += omega_scaled * omega_scaled * q_xi
+    P[STRESS, MARTENSITE] += omega_scaled * q_xi
+    P[MARTENSITE, STRESS] = P[STRESS, MARTENSITE]
+
+
+@_jit
+def predict(x, P, memory, V, settings, counts, p):
+    """Time update over one control interval at voltage V, in place; returns False if the
+    prediction stopped being finite."""
+    h = settings[SET_H]
+    q_sub = settings[SET_BLOCKS : SET_BLOCKS + N_STATES]
+    pw = np.empty(p.shape[0])
+    thermal_model(p, x[HEAT_GAIN], x[LOSS_GAIN], pw)
+    plant_x = np.empty(N_PLANT_STATES)
+    memories = np.empty(2)
+    memories[0], memories[1] = memory[MEMORY_XI_M], memory[MEMORY_XI_A]
+    A5 = np.empty((N_PLANT_STATES, N_PLANT_STATES))
+    B5 = np.empty(N_PLANT_STATES)
+    A = np.empty((N_STATES, N_STATES))
+    xi_start = x[MARTENSITE]
+    n_sub = counts[COUNT_SUBSTEPS]
+    # white noise on the Joule heating, relative: its share of the T variance per sub-step
+    heating_step = settings[SET_HEAT_NOISE] * h * V * V * p[SLOT.INV_R] * p[SLOT.INV_HEAT_CAP]
+    q_heating = heating_step * heating_step
+    for _ in range(n_sub):
+        for i in range(N_PLANT_STATES):
+            plant_x[i] = x[i]
+        plant_x[STRESS] *= SIGMA_SCALE
+        branch = select_branch(
+            plant_x[OMEGA], plant_x[TEMPERATURE], plant_x[STRESS], plant_x[MARTENSITE], V, pw
+        )
+        held = memories[0] if branch == HEATING else memories[1]
+        system_matrix(plant_x, V, branch, held, p, pw, A5, B5, A)
+        rk4_step(plant_x, memories, V, h, pw)
+        for i in range(N_PLANT_STATES):
+            x[i] = plant_x[i]
+        x[STRESS] /= SIGMA_SCALE
+        propagate_covariance(P, A, h, q_sub, p[SLOT.TRANSFORMATION] / SIGMA_SCALE, q_heating)
+    memory[MEMORY_XI_M], memory[MEMORY_XI_A] = memories[0], memories[1]
+    memory[MEMORY_D] = (x[MARTENSITE] - xi_start) / (n_sub * h)
+    return math.isfinite(memory[MEMORY_D]) and math.isfinite(x[TEMPERATURE])
+
+
+@_jit
+def inside_major_loop(temperature, stress, xi, p):
+    """T (°C) moved, at fixed σ (Pa) and ξ, to within ``ENVELOPE_MARGIN`` of the major hysteresis
+    loop: no warmer than the major heating curve and no colder than the major cooling curve put
+    that ξ, plus the margin (docs/model.md §2; a point outside the loop is no state of the plant).
+    Unchanged inside it."""
+    if xi > ENVELOPE_TOL:  # the heating curve is flat at ξ = 0: any T beyond A_f is on it
+        hottest = p[SLOT.AS0] + stress / p[SLOT.C_A] + math.acos(2.0 * xi - 1.0) / p[SLOT.A_A]
+        temperature = min(temperature, hottest + ENVELOPE_MARGIN)
+    if xi < 1.0 - ENVELOPE_TOL:  # the cooling curve is flat at ξ = 1: any T below M_f is on it
+        coldest = p[SLOT.MF] + stress / p[SLOT.C_M] + math.acos(2.0 * xi - 1.0) / p[SLOT.A_M]
+        temperature = max(temperature, coldest - ENVELOPE_MARGIN)
+    return temperature
+
+
+@_jit
+def settle(x, memory, p):
+    """ξ into [0, 1], T into the major loop, κ and λ into [FACTOR_MIN, FACTOR_MAX], memories
+    re-based at the point."""
+    x[MARTENSITE] = min(max(x[MARTENSITE], 0.0), 1.0)
+    x[TEMPERATURE] = inside_major_loop(x[TEMPERATURE], x[STRESS] * SIGMA_SCALE, x[MARTENSITE], p)
+    for i in (HEAT_GAIN, LOSS_GAIN):
+        x[i] = min(max(x[i], FACTOR_MIN), FACTOR_MAX)
+    memory[MEMORY_XI_M], memory[MEMORY_XI_A] = rebase_memories(
+        x[TEMPERATURE], x[STRESS] * SIGMA_SCALE, x[MARTENSITE], p
+    )
+
+
+@_jit
+def reinitialise(x, P, memory, y, settings, keep, p):
+    """Restart from the measurement: θ̂ = y, ω̂ = 0, P = diag(P0), d̂ = 0; T̂, σ̂, ξ̂, κ̂, λ̂ kept if
+    ``keep`` (after gated innovations) and finite, else back to the reset guess."""
+    p0 = SET_BLOCKS + N_STATES
+    x0 = SET_BLOCKS + 2 * N_STATES
+    x[THETA] = y
+    x[OMEGA] = 0.0
+    for i in range(TEMPERATURE, N_STATES):
+        if not (keep and math.isfinite(x[i])):
+            x[i] = settings[x0 + i]
+    for i in range(N_STATES):
+        for j in range(N_STATES):
+            P[i, j] = 0.0
+        P[i, i] = settings[p0 + i]
+    settle(x, memory, p)
+    memory[MEMORY_D] = 0.0
+    memory[MEMORY_REJECTED] = 0.0
+
+
+@_jit
+def hybrid_step(x, P, memory, y, V, constants):
+    """One control interval of the hybrid EKF, in place; returns an event code of
+    :mod:`observers.kernel` (the gating and restart rules of :func:`observers.core.filter_step`)."""
+    settings, counts, p = constants
+    if not (math.isfinite(y) and math.isfinite(V)):
+        return EVENT_BAD_INPUT
+    V = min(max(V, 0.0), settings[SET_VMAX])
+    finite = predict(x, P, memory, V, settings, counts, p)
+    e = y - x[THETA]
+    R = settings[SET_R]
+    S = P[0, 0] + R
+    if not (finite and math.isfinite(e) and S > 0.0 and _all_finite(x, P)):
+        reinitialise(x, P, memory, y, settings, False, p)
+        return EVENT_REINIT
+    gate = settings[SET_GATE]
+    if gate > 0.0 and abs(e / math.sqrt(S)) > gate:
+        memory[MEMORY_REJECTED] += 1.0
+        if memory[MEMORY_REJECTED] >= counts[COUNT_MAX_REJECTIONS]:
+            reinitialise(x, P, memory, y, settings, True, p)
+            return EVENT_REINIT
+        settle(x, memory, p)
+        return EVENT_GATED
+    memory[MEMORY_REJECTED] = 0.0
+    correct(x, P, e, R)
+    if not _all_finite(x, P):
+        reinitialise(x, P, memory, y, settings, False, p)
+        return EVENT_REINIT
+    settle(x, memory, p)
+    return EVENT_NONE
+
+
+@_jit
+def hybrid_estimate(x, P, memory, constants, estimate, estimate_std):
+    """SI ``[θ̂, ω̂, T̂, σ̂ (Pa), d̂ = ξ̇̂]`` into ``estimate`` (5,), √diag P of θ..σ (SI) into ``estimate_std``."""
+    for i in range(4):
+        scale = SIGMA_SCALE if i == STRESS else 1.0
+        estimate[i] = x[i] * scale
+        estimate_std[i] = math.sqrt(max(P[i, i], 0.0)) * scale
+    estimate[4] = memory[MEMORY_D]
