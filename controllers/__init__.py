@@ -1,5 +1,6 @@
 """Controllers of the SMA arm behind one protocol: scheduled LQR and pole placement, PID, sliding
-mode (classic, on the EKF-UI estimate) and `PolicyController` (a trained SB3 policy)."""
+mode, adaptive sliding mode and a constrained MPC (classic, on the EKF-UI estimate) and
+`PolicyController` (a trained SB3 policy)."""
 
 from controllers.base import Controller
 from controllers.policy import PolicyController
@@ -10,8 +11,19 @@ _LAZY = {
     "PolePlacement": "controllers.state_feedback",
     "PID": "controllers.pid",
     "SlidingMode": "controllers.sliding",
+    "AdaptiveSlidingMode": "controllers.adaptive",
+    "MPC": "controllers.mpc",
 }
-__all__ = ["LQR", "PID", "Controller", "PolePlacement", "PolicyController", "SlidingMode"]
+__all__ = [
+    "LQR",
+    "MPC",
+    "PID",
+    "AdaptiveSlidingMode",
+    "Controller",
+    "PolePlacement",
+    "PolicyController",
+    "SlidingMode",
+]
 
 
 def __getattr__(name: str):

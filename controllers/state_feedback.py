@@ -29,11 +29,15 @@ interpolated over the schedule of the present branch, and:
   below the band the wire heats at V_max;
 - **anti-windup**: the integrator stops while the output sits on a limit that the error pushes
   into (at V = 0 the wire already cools as fast as it can) and outside ``integral_band``.
+
+`PolePlacement.from_env` refuses poles whose gains leave a closed-loop |z| ≥ 1 at a vertex of a
+±20 % box on the non-temperature plant fields (`perturbed_spectral_radius`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -68,6 +72,7 @@ __all__ = [
     "ScheduledStateFeedback",
     "StateFeedbackTuning",
     "design_matrices",
+    "perturbed_spectral_radius",
 ]
 
 N_SCHEDULE = 9  # scheduled reference angles per branch
@@ -217,6 +222,7 @@ class ScheduledStateFeedback:
         self.selector.reset()
         self._branch_entry_angle: float | None = None  # θ̂ (rad) when the present branch was chosen
         self.offset = 0.0  # °C: the plant's branch minus the model's, learnt while it transforms
+        self.limit_active = False  # a state limit binds the power (`controllers.mpc.MPC`): hold ∫e
 
     def _learn_offset(self, x: np.ndarray) -> None:
         """Low-pass T̂ − T_model(θ̂ + lag·ω̂) once the arm has moved 0.5° along the present branch.
@@ -250,6 +256,10 @@ class ScheduledStateFeedback:
         """The branch the law is scheduled on now."""
         return self.selector.branch
 
+    def _power(self, K: np.ndarray, dx: np.ndarray, op, u_max: float, ref: float) -> float:
+        """The power u = V² (V²) before clipping to [0, u_max]: u_hold − K·dx (MPC overrides it)."""
+        return op.power - float(K @ dx)
+
     def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
         x = read_estimate(info, self.state_key)
         ref = read_reference(observation, info)
@@ -264,14 +274,14 @@ class ScheduledStateFeedback:
         aim = ref - t.approach_margin if self.branch == "heating" else ref + t.cooling_margin
         op = operating_point(self.params, aim, self.branch)
         dx = np.array([x[0] - aim, x[1], x[2] - op.temperature - self.offset, self.integral])
-        u = op.power - float(K @ dx)
         u_max = self.u_max
         if x[2] > self._band_start_temperature:  # inside the band: cap the heating rate (see the module doc)
             heating_power = self._power_per_heating_rate * t.band_heating_rate
             u_max = min(u_max, holding_voltage(x[2], self.params) ** 2 + heating_power)
+        u = self._power(K, dx, op, u_max, ref)
         saturated_high, saturated_low = u >= u_max, u <= 0.0
         if abs(error) < t.integral_band and not (
-            (saturated_high and error > 0) or (saturated_low and error < 0)
+            ((saturated_high or self.limit_active) and error > 0) or (saturated_low and error < 0)
         ):
             self.integral -= self.dt * error
         u = min(max(u, 0.0), u_max)
@@ -321,8 +331,62 @@ class LQR(ScheduledStateFeedback):
         return cls._design(env, gain, dt, n_schedule, **kwargs)
 
 
+# plant fields whose ±spread box `PolePlacement` checks its gains on (the transformation
+# temperatures excluded: they move the operating points themselves, not the loop around them)
+ROBUSTNESS_FIELDS = ("h0", "r_e", "c_p", "J", "b", "m_load", "k_s")
+
+
+def _expm_small(M: np.ndarray) -> np.ndarray:
+    """e^M of a small matrix by scaling and squaring a 16-term Taylor series (to ≈ 1e-15 relative);
+    scipy's Padé path costs milliseconds per 4×4 call under BLAS thread contention."""
+    squarings = max(0, int(np.ceil(np.log2(max(np.abs(M).sum(axis=1).max(), 1e-300)))) + 1)
+    X = M / 2.0**squarings
+    term, result = np.eye(M.shape[0]), np.eye(M.shape[0])
+    for k in range(1, 17):
+        term = term @ X / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+@functools.lru_cache(maxsize=64)
+def _perturbed_models(params: SMAArmParams, branch: str, theta: float, dt: float, spread: float):
+    """[(vertex factors, Φ', Γ')] of the augmented design model at every vertex of the box."""
+    import itertools
+
+    op = operating_point(params, theta, branch)
+    models = []
+    for signs in itertools.product((-1.0, 1.0), repeat=len(ROBUSTNESS_FIELDS)):
+        factors = {f: 1.0 + spread * sign for f, sign in zip(ROBUSTNESS_FIELDS, signs, strict=True)}
+        plant = params.replace(**{f: getattr(params, f) * k for f, k in factors.items()})
+        A, B = reduce_stress(*linearise(plant, op))
+        zoh = _expm_small(np.block([[A, B], [np.zeros((1, 4))]]) * dt)  # ZOH of (A, B) over dt
+        Phi = np.zeros((N_DESIGN, N_DESIGN))
+        Phi[:3, :3], Phi[3, 0], Phi[3, 3] = zoh[:3, :3], dt, 1.0
+        models.append((factors, Phi, np.vstack([zoh[:3, 3:], [[0.0]]])))
+    return models
+
+
+def perturbed_spectral_radius(params: SMAArmParams, design: DesignPoint, dt: float, spread: float):
+    """(max |z|, the worst vertex) of Φ' − Γ' K over the vertices of the ±``spread`` box on
+    ``ROBUSTNESS_FIELDS``: each vertex's plant linearised at ``design``'s nominal rest point, the
+    gain K kept. The vertex is a dict of field → factor."""
+    worst, worst_vertex = 0.0, {}
+    for factors, Phi, Gamma in _perturbed_models(params, design.branch, design.theta, dt, spread):
+        radius = float(np.abs(np.linalg.eigvals(Phi - Gamma @ design.K)).max())
+        if radius > worst:
+            worst, worst_vertex = radius, factors
+    return worst, worst_vertex
+
+
 class PolePlacement(ScheduledStateFeedback):
-    """The same structure as `LQR` with K from pole placement (python-control ``place``)."""
+    """The same structure as `LQR` with K from pole placement (python-control ``place``).
+
+    Placed poles guarantee nothing off the design model, so ``from_env`` checks every scheduled
+    gain on the vertices of a ±``robustness`` box of the plant (`perturbed_spectral_radius`) and
+    refuses, naming the design point, the vertex and |z|, poles it cannot keep stable there.
+    """
 
     @classmethod
     def from_env(
@@ -331,10 +395,12 @@ class PolePlacement(ScheduledStateFeedback):
         poles: Sequence[float] = DEFAULT_POLES,
         dt: float | None = None,
         n_schedule: int = N_SCHEDULE,
+        robustness: float | None = 0.2,
         **kwargs,
     ) -> PolePlacement:
         """Design from ``env.unwrapped.params``; ``poles``: 4 distinct continuous-time closed-loop
-        poles (1/s, negative real parts), mapped to z = exp(s·dt)."""
+        poles (1/s, negative real parts), mapped to z = exp(s·dt). ``robustness``: the relative
+        spread of ``ROBUSTNESS_FIELDS`` on which every gain must keep |z| < 1 (None: no check)."""
         import control
 
         s = np.asarray(poles, dtype=np.complex128)
@@ -343,7 +409,22 @@ class PolePlacement(ScheduledStateFeedback):
         dt_ = float(getattr(env.unwrapped, "dt", 0.01) if dt is None else dt)
         z = np.exp(s * dt_)
 
+        if robustness is not None and not (_real(robustness) and 0 < robustness < 1):
+            raise ValueError(f"robustness must be None or a relative spread in (0, 1), got {robustness!r}")
+
         def gain(Phi, Gamma):
             return control.place(Phi, Gamma, z)
 
-        return cls._design(env, gain, dt_, n_schedule, **kwargs)
+        controller = cls._design(env, gain, dt_, n_schedule, **kwargs)
+        if robustness is not None:
+            for d in controller.designs:
+                radius, vertex = perturbed_spectral_radius(controller.params, d, controller.dt, robustness)
+                if radius >= 1.0:
+                    factors = ", ".join(f"{f}×{k:g}" for f, k in vertex.items())
+                    raise ValueError(
+                        f"poles {tuple(poles)} are not robust: at the {d.branch} design point "
+                        f"θ* = {d.theta:.3f} rad the plant with {factors} (a vertex of the "
+                        f"±{robustness:g} box) has a closed-loop |z| = {radius:.4f} >= 1; choose "
+                        "faster poles for the arm's wire–arm mode (the defaults pass) or pass robustness=None"
+                    )
+        return controller

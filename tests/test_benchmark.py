@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from training.benchmark import Job, run_benchmark, write_outputs
+from training.benchmark import CLASSIC, Job, _run_job, designed_controller, run_benchmark, write_outputs
 from training.metrics import EpisodeSummary, episode_metrics, step_response
 from training.runner import Trajectory
 from training.scenarios import make_scenario, scenario_names
@@ -129,6 +129,17 @@ def test_benchmark_end_to_end_parallel_equals_serial(tmp_path):
     for name in ("results.md", "results.csv", "results.json", "step-up.png", "staircase.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert not list(tmp_path.glob(".*"))  # no temporary files left
+
+
+@pytest.mark.parametrize("name", CLASSIC)
+def test_a_reused_controller_acts_as_a_newly_designed_one(name):
+    """The benchmark designs each classic law once per process and reuses it: its reset must
+    clear all it learnt, so a run after another scenario equals the first run bit for bit."""
+    first, other = Job(name, "mismatch", 0, 0.15), Job(name, "staircase", 1, 0.1)
+    designed_controller.cache_clear()
+    (_, m1, t1), _, (_, m2, t2) = (_run_job(job) for job in (first, other, first))
+    assert np.array_equal(t1["voltage"], t2["voltage"]) and np.array_equal(t1["theta"], t2["theta"])
+    assert m1["rmse_deg"] == m2["rmse_deg"]
 
 
 def test_cli_has_benchmark():

@@ -152,8 +152,8 @@ def test_evaluate_compare_puts_classic_controllers_beside_the_policy(tmp_path, c
     ((_, lqr, _),) = run_benchmark([Job("lqr", "step-up", 0, 0.1)], workers=1, progress=str)
     assert rows["lqr"]["rmse_deg"] == lqr["rmse_deg"] and rows["lqr"]["energy_J"] == lqr["energy_J"]
     assert (tmp_path / "step-up.png").stat().st_size > 0
-    code, err = run_main([*argv[:-1], "pid,mpc"], capsys)
-    assert code == 2 and "unknown --compare controller 'mpc'" in err[-1]
+    code, err = run_main([*argv[:-1], "pid,lqg"], capsys)
+    assert code == 2 and "unknown --compare controller 'lqg'" in err[-1]
 
 
 def test_demo_prints_its_episode_and_writes_the_plot(tmp_path, capsys):

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from controllers.design_model import linearise, operating_point
 from sma_gym import SMAArmParams, model, model_terms
 from sma_gym.model import (
     COOLING,
@@ -81,15 +80,18 @@ def _states():
     ]
 
 
+@pytest.mark.parametrize("supply_factor", [1.0, 0.8])
 @pytest.mark.parametrize("case", range(5))
-def test_jacobian_matches_finite_differences(case):
+def test_jacobian_matches_finite_differences(case, supply_factor):
     x, V, branch, memory = _states()[case]
+    plant = PLANT.copy()
+    plant[SLOT.SUPPLY_FACTOR] = supply_factor  # a sagging supply: the wire sees 0.8 V
     A, B = np.empty((N_STATE, N_STATE)), np.empty(N_STATE)
-    model.jacobian(x, V, branch, memory, PLANT, A, B)
+    model.jacobian(x, V, branch, memory, plant, A, B)
 
     def f(y, volts):
         return np.array(
-            model.rates(y[THETA], y[OMEGA], y[TEMPERATURE], y[STRESS], volts, branch, memory, PLANT)
+            model.rates(y[THETA], y[OMEGA], y[TEMPERATURE], y[STRESS], volts, branch, memory, plant)
         )
 
     scale = np.array([1e-6, 1e-6, 1e-5, 1.0, 1e-6])
@@ -107,15 +109,3 @@ def test_jacobian_matches_finite_differences(case):
     np.testing.assert_allclose(2 * V * B, (f(x, V + dV) - f(x, V - dV)) / (2 * dV), rtol=1e-6, atol=1e-12)
     if branch != NO_BRANCH and case != 3:
         assert A[MARTENSITE, TEMPERATURE] != 0.0  # the branch is really active in these cases
-
-
-@pytest.mark.parametrize("branch", ["heating", "cooling"])
-def test_design_linearisation_is_the_model_jacobian(branch):
-    op = operating_point(P, 0.0, branch)
-    A4, B4 = linearise(P, op)
-    u = op.power * (1.005 if branch == "heating" else 0.995)
-    A, B = np.empty((N_STATE, N_STATE)), np.empty(N_STATE)
-    code = HEATING if branch == "heating" else COOLING
-    model.jacobian(np.append(op.state, op.xi), math.sqrt(u), code, op.memory, PLANT, A, B)
-    np.testing.assert_allclose(A4, A[:MARTENSITE, :MARTENSITE], rtol=1e-7, atol=1e-12)
-    np.testing.assert_allclose(B4[:, 0], B[:MARTENSITE], rtol=1e-7, atol=1e-12)

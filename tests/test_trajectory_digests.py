@@ -74,6 +74,8 @@ def _controller(name: str) -> str:
         "pole-placement": lambda: controllers.PolePlacement.from_env(env),
         "sliding-mode": lambda: controllers.SlidingMode.from_env(env),
         "pid": lambda: controllers.PID.from_env(env),
+        "adaptive-sliding": lambda: controllers.AdaptiveSlidingMode.from_env(env),
+        "mpc": lambda: controllers.MPC.from_env(env),
     }[name]
     c = make()
     obs, info = env.reset(seed=6)
@@ -95,7 +97,7 @@ def _statics() -> str:
     return _digest(*values)
 
 
-CONTROLLERS = ("lqr", "pole-placement", "sliding-mode", "pid")
+CONTROLLERS = ("lqr", "pole-placement", "sliding-mode", "pid", "adaptive-sliding", "mpc")
 CASES = {
     "plant": lambda: _scalar("sma_gym:SMAArm-v0"),
     "plant-randomised": lambda: _scalar(
@@ -110,7 +112,9 @@ CASES = {
 }
 
 DIGESTS = {
+    "controller-adaptive-sliding": "501d6ef47f48ef26",
     "controller-lqr": "f08272c2abb420e1",
+    "controller-mpc": "7c311d3f0d094a83",
     "controller-pid": "2d81eb7f4980f787",
     "controller-pole-placement": "0437c1d1b2c6915e",
     "controller-sliding-mode": "db34ce9ff3c98e5c",

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -33,7 +34,7 @@ from training.cli import UsageError, add_out_argument, fraction, names, nonnegat
 
 HELP = "run every controller (and saved RL policy) on the standard scenarios; write tables and plots"
 
-CLASSIC = ("lqr", "pole-placement", "sliding-mode", "pid")
+CLASSIC = ("lqr", "pole-placement", "sliding-mode", "pid", "adaptive-sliding", "mpc")
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 RL_PREFIX = "rl-"
 WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (the stroke is ≈ 42°)
@@ -114,7 +115,6 @@ def rl_available() -> str | None:
 def build_controller(name: str, scenario):
     """(controller, env) for a job: the controller designed on the nominal model."""
     import controllers
-    from sma_gym.env import SMAArmEnv
 
     if name.startswith(RL_PREFIX):
         folder = policy_folders().get(name)
@@ -125,16 +125,29 @@ def build_controller(name: str, scenario):
         torch.set_num_threads(1)
         policy = controllers.PolicyController.load(folder)
         return policy, policy_env(policy, scenario)
+    if name not in CLASSIC:
+        raise ValueError(f"unknown controller {name!r}; expected one of {CLASSIC} or {RL_PREFIX}<policy>")
+    return designed_controller(name), make_env(scenario)
+
+
+@functools.cache
+def designed_controller(name: str):
+    """The classic controller ``name`` designed on the nominal model, once per process: every
+    episode starts with its ``reset``, which clears all it learnt (a reused controller acts as a
+    new one, bit for bit)."""
+    import controllers
+    from sma_gym.env import SMAArmEnv
+
     nominal = SMAArmEnv(params=nominal_params())
     builders = {
-        "lqr": lambda: controllers.LQR.from_env(nominal),
-        "pole-placement": lambda: controllers.PolePlacement.from_env(nominal),
-        "sliding-mode": lambda: controllers.SlidingMode.from_env(nominal),
-        "pid": lambda: controllers.PID.from_env(nominal),
+        "lqr": controllers.LQR.from_env,
+        "pole-placement": controllers.PolePlacement.from_env,
+        "sliding-mode": controllers.SlidingMode.from_env,
+        "pid": controllers.PID.from_env,
+        "adaptive-sliding": controllers.AdaptiveSlidingMode.from_env,
+        "mpc": controllers.MPC.from_env,
     }
-    if name not in builders:
-        raise ValueError(f"unknown controller {name!r}; expected one of {CLASSIC} or {RL_PREFIX}<policy>")
-    return builders[name](), make_env(scenario)
+    return builders[name](nominal)
 
 
 def run_scenario(controller, scenario, env, seed: int = 0):

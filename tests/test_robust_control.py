@@ -1,0 +1,207 @@
+"""The robust laws: adaptive sliding mode (d̂ and on-line adaptation) and the constrained MPC."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import controllers
+from controllers.adaptive import UNKNOWN_INPUT, AdaptiveSlidingMode, AdaptiveTuning
+from controllers.mpc import MPC
+from sma_gym.env import REFERENCE_MARGIN_RAD, SMAArmEnv
+from sma_gym.params import SMAArmParams
+from sma_gym.statics import reachable_range
+from sma_gym.tasks import Reference
+from training import benchmark
+from training.scenarios import MISMATCH_FIELDS, Scenario, make_scenario
+
+TIGHT_T_MAX = 90.0  # °C: below the ≈ 91.5 °C that the top of the stroke needs
+
+
+@pytest.fixture(scope="module")
+def nominal_env():
+    return SMAArmEnv(params=SMAArmParams())
+
+
+@pytest.fixture(scope="module")
+def mpc(nominal_env):
+    return MPC.from_env(nominal_env)
+
+
+def run(controller, scenario, seed=0):
+    return benchmark.run_scenario(controller, scenario, benchmark.make_env(scenario), seed=seed)
+
+
+def first_steps(scenario, n):
+    """``scenario`` cut after its first ``n`` steps."""
+    end = scenario.steps[n][0]
+    return dataclasses.replace(scenario, seconds=end, steps=scenario.steps[:n])
+
+
+class WithoutUnknownInput:
+    """A controller seeing the estimate with d̂ set to 0 (the law without the unknown input)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def reset(self, seed=None):
+        self.inner.reset(seed)
+
+    def act(self, observation, info):
+        estimate = np.array(info["estimate"], dtype=np.float64)
+        estimate[UNKNOWN_INPUT] = 0.0
+        return self.inner.act(observation, {**info, "estimate": estimate})
+
+
+def tight_limit_scenario(seconds: float = 10.0) -> Scenario:
+    """A step from cold to the top of the stroke on a plant whose T_max is ``TIGHT_T_MAX``."""
+    top = float(reachable_range(SMAArmParams(), REFERENCE_MARGIN_RAD)[1])
+    ref = Reference(np.zeros(1), np.array([top]))
+    return Scenario("tight-limit", ref, seconds, plant={"T_max": TIGHT_T_MAX}, steps=((0.0, top),))
+
+
+def test_protocol_and_action_box(nominal_env, mpc):
+    env = benchmark.make_env(make_scenario("step-up", scale=0.1))
+    for c in (AdaptiveSlidingMode.from_env(nominal_env), mpc):
+        assert isinstance(c, controllers.Controller)
+        obs, info = env.reset(seed=0)
+        c.reset(seed=0)
+        for _ in range(50):
+            action = c.act(obs, info)
+            assert action.dtype == np.float32 and action.shape == (1,)
+            assert 0.0 <= action[0] <= 5.0
+            obs, _, _, _, info = env.step(action)
+
+
+def test_bad_arguments(nominal_env):
+    with pytest.raises(ValueError, match="gamma"):
+        AdaptiveTuning(gamma=-1.0)
+    with pytest.raises(ValueError, match="cooling_margin"):
+        AdaptiveTuning(cooling_margin=1.0)
+    with pytest.raises(ValueError, match="factor_min"):
+        AdaptiveTuning(factor_min=0.5)
+    law = AdaptiveSlidingMode.from_env(nominal_env)
+    with pytest.raises(ValueError, match="unknown-input"):
+        law.act(np.zeros(2), {"estimate": np.zeros(4), "reference": 0.0})
+    with pytest.raises(ValueError, match="horizon"):
+        MPC.from_env(nominal_env, horizon=1)
+    with pytest.raises(ValueError, match="solve_time_limit"):
+        MPC.from_env(nominal_env, solve_time_limit=-1.0)
+
+
+def test_unconstrained_mpc_move_is_lqr(mpc):
+    """With every limit far away, the first move of the QP (terminal cost = Riccati) is −K x₀."""
+    rng = np.random.default_rng(0)
+    for d, qp in list(zip(mpc.designs, mpc.qps, strict=True))[::4]:
+        dx = np.array([math.radians(rng.uniform(-1, 1)), rng.uniform(-0.02, 0.02), rng.uniform(-1, 1), 0.0])
+        wide = np.full(3 * qp.horizon, 1e9)
+        qp.solver.update(q=qp.F @ dx, l=-wide, u=wide)
+        result = qp.solve()
+        assert result.info.status_val in qp.solved
+        assert float(qp.from_w[0] @ result.x) == pytest.approx(-float((d.K @ dx)[0]), abs=2e-3)
+
+
+def test_mpc_holds_a_tightened_temperature_limit_where_lqr_passes_it():
+    scenario = tight_limit_scenario(seconds=6.0)
+    design_env = SMAArmEnv(params=SMAArmParams(T_max=TIGHT_T_MAX))
+    mpc = MPC.from_env(design_env)  # T̂ ≤ 90 − 2 °C
+    m_mpc, traj = run(mpc, scenario)
+    m_lqr, _ = run(controllers.LQR.from_env(design_env), scenario)
+    assert m_lqr["time_over_T_max_s"] > 0.5
+    assert m_mpc["time_over_T_max_s"] == 0.0
+    assert m_mpc["peak_T_C"] <= TIGHT_T_MAX - mpc.limits.temperature_margin + 0.2
+    assert traj.estimate[:, 2].max() <= TIGHT_T_MAX - mpc.limits.temperature_margin + 1e-2
+
+
+def test_mpc_solve_time_is_bounded(nominal_env):
+    """Each QP (update and solve) takes at most 5 ms of its thread's CPU time (OSQP stops after 400
+    iterations), well under 1 ms in the median; a solver stopped without a solution falls back to
+    LQR's move, still inside the action box; the moves are the same bit for bit run to run."""
+    mpc = MPC.from_env(nominal_env)
+    times = []
+    for qp in mpc.qps:
+        solve = qp.solve
+
+        def timed(solve=solve):
+            result = solve()
+            times.append(result.info.solve_time)
+            return result
+
+        qp.solve = timed
+    m, _ = run(mpc, make_scenario("staircase", scale=0.1))
+    assert mpc.stats.solves == len(times) > 500
+    assert mpc.stats.worst_cpu_s <= 5e-3  # CPU time: what the OS gives other processes is not counted
+    assert np.median(times) < 1e-3
+    starved = MPC.from_env(nominal_env, max_iter=10)
+    m, traj = run(starved, make_scenario("step-up", scale=0.3))
+    assert starved.stats.fallbacks > 0
+    assert traj.voltage.min() >= 0.0 and traj.voltage.max() <= 5.0 and m["time_over_T_max_s"] == 0.0
+    _, again = run(starved, make_scenario("step-up", scale=0.3))
+    assert np.array_equal(traj.voltage, again.voltage) and np.array_equal(traj.state, again.state)
+
+
+def test_adaptation_and_unknown_input_are_what_settle_mismatch(nominal_env):
+    """On `mismatch` the law settles where it does not without â (seed 0, its first two steps) or
+    without d̂ (seed 1, its first four)."""
+    cases = ((0, 2, {"gamma": 0.0}, False), (1, 4, {}, True))
+    for seed, n, ablation, drop_unknown_input in cases:
+        scenario = first_steps(make_scenario("mismatch", seed=seed), n)
+        full, _ = run(AdaptiveSlidingMode.from_env(nominal_env), scenario, seed=seed)
+        assert full["status"] == "ok" and full["steady_error_deg"] <= 0.3, (seed, full["per_step"])
+        ablated = AdaptiveSlidingMode.from_env(nominal_env, **ablation)
+        ablated = WithoutUnknownInput(ablated) if drop_unknown_input else ablated
+        m, _ = run(ablated, scenario, seed=seed)
+        assert m["status"] == "not settled", (seed, m["per_step"])
+
+
+def test_pole_placement_refuses_poles_it_cannot_keep_stable(nominal_env):
+    with pytest.raises(ValueError, match=r"not robust: .* \|z\| = 1\.\d+ >= 1"):
+        controllers.PolePlacement.from_env(nominal_env, poles=(-0.8, -4.0, -8.0, -20.0))
+    controllers.PolePlacement.from_env(nominal_env, poles=(-0.8, -4.0, -8.0, -20.0), robustness=None)
+
+
+# --- the targets ----------------------------------------------------------------------------------
+def plant_draw(i: int) -> dict[str, float]:
+    """Plant i of a ±20 % box on the mismatch fields (uniform, seeded by i)."""
+    p = SMAArmParams()
+    rng = np.random.default_rng(1000 + i)
+    return {f: float(getattr(p, f) * (1 + rng.uniform(-0.2, 0.2))) for f in MISMATCH_FIELDS}
+
+
+@pytest.mark.slow
+def test_adaptive_law_meets_the_mismatch_targets(nominal_env):
+    scenario = make_scenario("mismatch", seed=0)
+    m, _ = run(AdaptiveSlidingMode.from_env(nominal_env), scenario)
+    pid, _ = run(controllers.PID.from_env(nominal_env), scenario)
+    assert m["status"] == "ok"
+    assert m["steady_error_deg"] <= 0.3
+    assert m["rmse_deg"] <= pid["rmse_deg"]
+    assert m["time_over_T_max_s"] == 0.0
+
+
+@pytest.mark.slow
+def test_adaptive_law_settles_every_step_on_95_percent_of_drawn_plants(nominal_env):
+    settled = 0
+    n = 20
+    for i in range(n):
+        scenario = dataclasses.replace(make_scenario("staircase"), plant=plant_draw(i))
+        m, _ = run(AdaptiveSlidingMode.from_env(nominal_env), scenario)
+        assert m["time_over_T_max_s"] == 0.0
+        settled += not math.isinf(m["settle_05_s"])
+    assert settled >= 0.95 * n
+
+
+@pytest.mark.slow
+def test_mpc_holds_the_limit_over_the_whole_step_where_every_other_law_passes_it():
+    scenario = tight_limit_scenario()
+    design_env = SMAArmEnv(params=SMAArmParams(T_max=TIGHT_T_MAX))
+    for make in (controllers.LQR, controllers.PolePlacement, controllers.SlidingMode, controllers.PID):
+        m, _ = run(make.from_env(design_env), scenario)
+        assert m["time_over_T_max_s"] > 0.5, make.__name__
+    m, _ = run(AdaptiveSlidingMode.from_env(design_env), scenario)
+    assert m["time_over_T_max_s"] > 0.5
+    m, _ = run(MPC.from_env(design_env), scenario)
+    assert m["time_over_T_max_s"] == 0.0
