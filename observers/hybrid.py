@@ -13,7 +13,10 @@ One control interval (:func:`hybrid_step`): ``n_substeps`` sub-steps, each the p
 :func:`sma_gym.physics.rk4_step` (branch chosen by :func:`sma_gym.model.select_branch` at the
 estimate and held, ξ clipped with σ moved by Ω Δξ, both memories re-based) on the mean, and
 P ← F P Fᵀ + Q_sub with F = I + hA + h²A²/2, A from :func:`sma_gym.model.jacobian` at the
-sub-step's start (the κ and λ columns from its ∂/∂V², the rates being affine in the heat flow).
+sub-step's start (the κ and λ columns from its ∂/∂V², the rates being affine in the heat flow),
+its T column a central divided difference over T̂ ± ``temperature_step`` σ_T on the branch the state
+moves along (:func:`moving_branch`: the analytic slope is zero outside the band), and Q_T and the
+heating noise entering along ∂rates/∂V² (:func:`heat_flow_direction`: σ and ξ move with T).
 Then the measurement update (:func:`observers.core.correct`: H = [1, 0, …], Joseph form, gated
 as in the EKF family), ξ clipped to [0, 1], T kept near the major hysteresis loop
 (:func:`inside_major_loop`), κ and λ clipped to [``FACTOR_MIN``, ``FACTOR_MAX``], and the
@@ -32,7 +35,21 @@ import numpy as np
 
 from observers.core import _all_finite, correct
 from observers.kernel import EVENT_BAD_INPUT, EVENT_GATED, EVENT_NONE, EVENT_REINIT
-from sma_gym.model import HEATING, SLOT, convective_loss, jacobian, rebase_memories, select_branch
+from sma_gym.model import (
+    COOLING,
+    HEATING,
+    NO_BRANCH,
+    SLOT,
+    convective_loss,
+    cooling_moves,
+    elastic_stress_rate,
+    heat_rate,
+    heating_moves,
+    jacobian,
+    rates,
+    rebase_memories,
+    select_branch,
+)
 from sma_gym.physics import rk4_step
 
 SIGMA_SCALE = 1e6  # Pa per scaled σ unit (MPa)
@@ -50,8 +67,8 @@ N_MEMORY = 4
 # the three arrays of `constants`
 SETTINGS, COUNTS, MODEL = 0, 1, 2
 # settings: scalars, then three blocks of N_STATES (Q per sub-step, P0 diagonal, x0)
-SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE = 0, 1, 2, 3, 4
-SET_BLOCKS = 5
+SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE, SET_DD_STEP = 0, 1, 2, 3, 4, 5
+SET_BLOCKS = 6
 COUNT_SUBSTEPS, COUNT_MAX_REJECTIONS = 0, 1
 N_COUNTS = 2
 
@@ -77,16 +94,20 @@ def make_constants(
     model: np.ndarray,
     v_max: float,
     heating_noise: float = 0.0,
+    temperature_step: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(settings, counts, model)`` of :func:`hybrid_step`; ``q_interval``, ``p0_diag``, ``x0``
     scaled (N_STATES,). The per-interval Q is spread evenly over the sub-steps; ``heating_noise``
-    is the relative standard deviation of the Joule heating rate, white per sub-step."""
+    is the relative standard deviation of the Joule heating rate, white per sub-step;
+    ``temperature_step`` the divided-difference step of the T column of A in standard deviations
+    of T̂ (0: the analytic column, :func:`system_matrix`)."""
     settings = np.zeros(SET_BLOCKS + 3 * N_STATES)
     settings[SET_H] = dt / n_substeps
     settings[SET_R] = R
     settings[SET_GATE] = gate
     settings[SET_VMAX] = v_max
     settings[SET_HEAT_NOISE] = heating_noise
+    settings[SET_DD_STEP] = temperature_step
     blocks = (np.asarray(q_interval, np.float64) / n_substeps, p0_diag, x0)
     for k, block in enumerate(blocks):
         settings[SET_BLOCKS + k * N_STATES : SET_BLOCKS + (k + 1) * N_STATES] = block
@@ -107,11 +128,37 @@ def thermal_model(p, heat_gain, loss_gain, out):
 
 
 @_jit
-def system_matrix(plant_x, V, branch, memory, p, pw, A5, B5, A):
+def moving_branch(plant_x, V, memories, pw):
+    """(branch, memory) of the direction the state moves in, band or not: HEATING (ξ_M) while the
+    effective temperature rises and ξ > 0, COOLING (ξ_A) while it falls and ξ < 1, else NO_BRANCH.
+    Its slope is zero outside the band and not inside, unlike :func:`select_branch`'s branch."""
+    T_dot = heat_rate(plant_x[TEMPERATURE], V, pw)
+    sigma0_dot = elastic_stress_rate(plant_x[OMEGA], T_dot, pw)
+    if heating_moves(T_dot, sigma0_dot, pw) and plant_x[MARTENSITE] > 0.0:
+        return HEATING, memories[0]
+    if cooling_moves(T_dot, sigma0_dot, pw) and plant_x[MARTENSITE] < 1.0:
+        return COOLING, memories[1]
+    return NO_BRANCH, 0.0
+
+
+@_jit
+def system_matrix(plant_x, V, branch, memory, p, pw, A5, B5, A, temperature_step=0.0, dd_branch=NO_BRANCH,
+                  dd_memory=0.0):  # fmt: skip
     """A = ∂ẋ/∂x (N_STATES², scaled units) at the SI plant state ``plant_x`` (5,) on the held
     branch, ``pw`` the thermal model: the plant block from :func:`sma_gym.model.jacobian`, the κ
-    and λ columns from its ∂/∂V² (the rates depend on the heat flow q = κV²/R − λ loss only)."""
+    and λ columns from its ∂/∂V² (the rates depend on the heat flow q = κV²/R − λ loss only).
+    With ``temperature_step`` δ > 0 (°C) the T column is the central divided difference over T ± δ
+    of the rates on ``dd_branch`` with ``dd_memory`` (:func:`moving_branch`) instead: a statistical
+    linearisation that, outside the band or across its edge, where the analytic slope is zero,
+    still carries the transformation a T error of δ would start."""
     jacobian(plant_x, V, branch, memory, pw, A5, B5)
+    if temperature_step > 0.0:
+        theta, omega = plant_x[THETA], plant_x[OMEGA]
+        temperature, stress = plant_x[TEMPERATURE], plant_x[STRESS]
+        up = rates(theta, omega, temperature + temperature_step, stress, V, dd_branch, dd_memory, pw)
+        down = rates(theta, omega, temperature - temperature_step, stress, V, dd_branch, dd_memory, pw)
+        for i in range(N_PLANT_STATES):
+            A5[i, TEMPERATURE] = (up[i] - down[i]) / (2.0 * temperature_step)
     for i in range(N_STATES):
         for j in range(N_STATES):
             A[i, j] = 0.0
@@ -138,11 +185,12 @@ def matmul(A, B, out):
 
 
 @_jit
-def propagate_covariance(P, A, h, q_sub, omega_scaled, q_heating):
-    """P ← F P Fᵀ + Q_sub, F = I + hA + h²A²/2, in place (symmetric). Q_sub is diag(q_sub) plus
-    ``q_heating`` (°C²) on T, but for the transformation noise: ξ's variance q_sub[ξ] enters along
-    (δσ, δξ) = (Ω, 1) δξ, an unmodelled transformation moving σ by Ω δξ (``omega_scaled`` = Ω in
-    MPa)."""
+def propagate_covariance(P, A, h, q_sub, omega_scaled, q_heating, heat_direction):
+    """P ← F P Fᵀ + Q_sub, F = I + hA + h²A²/2, in place (symmetric). Q_sub is diag(q_sub), but for
+    two correlated noises: T's variance q_sub[T] plus ``q_heating`` (°C²) enters along
+    ``heat_direction`` (δx per °C of T, :func:`heat_flow_direction`), an unmodelled heat flow
+    moving σ and ξ with T as the rates do; ξ's variance q_sub[ξ] enters along (δσ, δξ) = (Ω, 1) δξ,
+    an unmodelled transformation moving σ by Ω δξ (``omega_scaled`` = Ω in MPa)."""
     n = P.shape[0]
     F = np.empty((n, n))
     matmul(A, A, F)
@@ -156,16 +204,32 @@ def propagate_covariance(P, A, h, q_sub, omega_scaled, q_heating):
             s = 0.0
             for k in range(n):
                 s += FP[i, k] * F[j, k]
-            if i == j and i != MARTENSITE:
+            if i == j and i != MARTENSITE and i != TEMPERATURE:
                 s += q_sub[i]
             P[i, j] = s
             P[j, i] = s
-    P[TEMPERATURE, TEMPERATURE] += q_heating
+    q_heat = q_sub[TEMPERATURE] + q_heating
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += q_heat * heat_direction[i] * heat_direction[j]
     q_xi = q_sub[MARTENSITE]
     P[MARTENSITE, MARTENSITE] += q_xi
     P[STRESS, STRESS] += omega_scaled * omega_scaled * q_xi
     P[STRESS, MARTENSITE] += omega_scaled * q_xi
     P[MARTENSITE, STRESS] = P[STRESS, MARTENSITE]
+
+
+@_jit
+def heat_flow_direction(B5, out):
+    """δx (N_STATES, scaled) per °C of T that an extra heat flow moves the plant states by: the
+    column ∂rates/∂V² (``B5``) over its T entry (e_T where the heat flow moves nothing)."""
+    for i in range(N_STATES):
+        out[i] = 0.0
+    if B5[TEMPERATURE] == 0.0:
+        out[TEMPERATURE] = 1.0
+        return
+    for i in range(N_PLANT_STATES):
+        out[i] = B5[i] / B5[TEMPERATURE] / (SIGMA_SCALE if i == STRESS else 1.0)
 
 
 @_jit
@@ -182,6 +246,7 @@ def predict(x, P, memory, V, settings, counts, p):
     A5 = np.empty((N_PLANT_STATES, N_PLANT_STATES))
     B5 = np.empty(N_PLANT_STATES)
     A = np.empty((N_STATES, N_STATES))
+    heat_direction = np.empty(N_STATES)
     xi_start = x[MARTENSITE]
     n_sub = counts[COUNT_SUBSTEPS]
     # white noise on the Joule heating, relative: its share of the T variance per sub-step
@@ -195,12 +260,17 @@ def predict(x, P, memory, V, settings, counts, p):
             plant_x[OMEGA], plant_x[TEMPERATURE], plant_x[STRESS], plant_x[MARTENSITE], V, pw
         )
         held = memories[0] if branch == HEATING else memories[1]
-        system_matrix(plant_x, V, branch, held, p, pw, A5, B5, A)
+        dd_step = settings[SET_DD_STEP] * math.sqrt(max(P[TEMPERATURE, TEMPERATURE], 0.0))
+        dd_branch, dd_memory = moving_branch(plant_x, V, memories, pw)
+        system_matrix(plant_x, V, branch, held, p, pw, A5, B5, A, dd_step, dd_branch, dd_memory)
+        heat_flow_direction(B5, heat_direction)
         rk4_step(plant_x, memories, V, h, pw)
         for i in range(N_PLANT_STATES):
             x[i] = plant_x[i]
         x[STRESS] /= SIGMA_SCALE
-        propagate_covariance(P, A, h, q_sub, p[SLOT.TRANSFORMATION] / SIGMA_SCALE, q_heating)
+        propagate_covariance(
+            P, A, h, q_sub, p[SLOT.TRANSFORMATION] / SIGMA_SCALE, q_heating, heat_direction
+        )
     memory[MEMORY_XI_M], memory[MEMORY_XI_A] = memories[0], memories[1]
     memory[MEMORY_D] = (x[MARTENSITE] - xi_start) / (n_sub * h)
     return math.isfinite(memory[MEMORY_D]) and math.isfinite(x[TEMPERATURE])

@@ -32,22 +32,24 @@ SUBSTEP = 1e-3  # s: the plant's own RK4 step (sim_dt), the default prediction s
 @dataclass(frozen=True)
 class HybridTuning(KalmanTuning):
     """Tuning of :class:`HybridEKF`, SI per 10 ms interval, states
-    ``[θ (rad), ω (rad/s), T (°C), σ (Pa), ξ, κ, λ]``: ``Q`` (7 variances per interval; Q_ξ is
-    an unmodelled transformation, entering σ as Ω δξ), ``R`` (rad²), ``P0`` (7; P0_T = 4 °C²
-    covers a start 3 °C off at 1.5 σ; λ starts at 1 ± 0.2), ``heating_noise`` (the relative
-    standard deviation of the Joule heating rate, white per sub-step: 3 lets T̂ move by
-    ≈ 5.6 °C/√s at 5 V, 0.2 °C/√s at 1 V, where the heat rate is least certain), ``n_substeps`` (RK4
-    sub-steps per interval, default ⌈dt / 1 ms⌉, the plant's own step), ``gate`` and
-    ``max_rejections`` as in :class:`~observers.KalmanTuning`.
+    ``[θ (rad), ω (rad/s), T (°C), σ (Pa), ξ, κ, λ]``: ``Q`` (7 variances per interval; Q_T is an
+    unmodelled heat flow, entering T, σ and ξ as the rates move them, Q_ξ an unmodelled
+    transformation, entering σ as Ω δξ), ``R`` (rad²), ``P0`` (7; P0_T = 4 °C² covers a start
+    3 °C off at 1.5 σ; κ and λ start at 1 ± 0.2), ``heating_noise`` (the relative standard
+    deviation of the Joule heating rate, white per sub-step, entering like Q_T: 1.5 lets T̂ move
+    by ≈ 2.8 °C/√s at 5 V, 0.1 °C/√s at 1 V), ``temperature_step`` (the divided-difference step
+    of the T column of the system matrix, in standard deviations of T̂; 0: the analytic slope,
+    zero across a band edge), ``n_substeps`` (RK4 sub-steps per interval, default ⌈dt / 1 ms⌉,
+    the plant's own step), ``gate`` and ``max_rejections`` as in :class:`~observers.KalmanTuning`.
 
-    The heating factor κ is frozen by default (P0_κ = Q_κ = 0): estimated jointly with λ it
-    absorbed the start error during the 5 V pulse of the study and lost T (docs/observers.md);
-    give it a variance to estimate it."""
+    Both thermal factors are estimated: κ is read during the 5 V pulses (the heat flow is then
+    mostly Joule heating), λ during the holds (docs/observers.md, "The hybrid EKF")."""
 
-    Q: Sequence[float] = (1e-10, 1e-4, 1e-4, 1e10, 1e-7, 0.0, 1e-5)
+    Q: Sequence[float] = (1e-10, 1e-4, 1e-4, 1e10, 1e-9, 1e-6, 1e-5)
     R: float = 1e-6
-    P0: Sequence[float] = (1e-4, 1e-4, 4.0, 1e14, 1e-4, 0.0, 0.04)
-    heating_noise: float = 3.0
+    P0: Sequence[float] = (1e-4, 1e-4, 4.0, 1e14, 1e-4, 0.04, 0.04)
+    heating_noise: float = 1.5
+    temperature_step: float = 1.4
 
     N_STATES: ClassVar[int] = hybrid.N_STATES
 
@@ -100,6 +102,7 @@ class HybridEKF(Estimator):
             model,
             self.params.V_max,
             t.heating_noise,
+            t.temperature_step,
         )
         return FilterKernel(
             hybrid.hybrid_step, hybrid.hybrid_estimate, constants, hybrid.N_STATES, hybrid.N_MEMORY, scale

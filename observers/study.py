@@ -249,7 +249,7 @@ STUDY_ROWS: dict[str, tuple[str, dict[str, Any]]] = {
     "EKF (d̂ ≡ 0, same Q)": ("ekf", {}),
     "EKF (d̂ ≡ 0, own tuning)": ("ekf", {"Q": (1e-10, 1e-5, 1e-10, 1e12)}),
     "AEKF (ξ̇ random-walk state)": ("aekf", {}),
-    "hybrid EKF (full model, loss factor)": ("hybrid_ekf", {}),
+    "hybrid EKF (full model, thermal factors)": ("hybrid_ekf", {}),
 }
 MISMATCH_FACTORS = (0.8, 1.2)
 

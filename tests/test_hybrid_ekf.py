@@ -22,8 +22,8 @@ from observers.vector import BatchedObserver
 from sma_gym import SMAArmParams
 
 NAME = "hybrid_ekf"
-FROZEN_LOSS = {  # the default tuning with the loss factor λ taken out (no variance, no random walk)
-    "Q": (1e-10, 1e-4, 1e-4, 1e10, 1e-7, 0.0, 0.0),
+FROZEN_LOSS = {  # the default tuning with the thermal factors κ, λ taken out (no variance, no random walk)
+    "Q": (1e-10, 1e-4, 1e-4, 1e10, 1e-9, 0.0, 0.0),
     "P0": (1e-4, 1e-4, 4.0, 1e14, 1e-4, 0.0, 0.0),
 }
 SHORT = StudyConfig(seconds=30.0, skip=10.0)
@@ -88,15 +88,16 @@ def test_reported_deviations_cover_the_error(nominal_run):
 
 
 def test_reads_temperature_from_the_angle_under_a_thermal_mismatch(hotter_run):
-    """h0 × 0.8: with the loss factor λ the T error after 10 s is ≈ 0.7 °C and inside ±2σ;
-    without it (λ frozen at 1) T̂ follows the nominal thermal model, 3.2 °C off, outside ±2σ."""
+    """h0 × 0.8: with the thermal factors the T error after 10 s is ≈ 0.4 °C and inside ±2σ;
+    without them (κ = λ = 1 frozen) T̂ stays near the nominal thermal model, 1.7 °C off, 36 % of
+    the steps inside ±2σ."""
     nominal = SMAArmParams()
     with_loss = run_estimator(NAME, hotter_run, nominal)
     frozen = run_estimator(NAME, hotter_run, nominal, **FROZEN_LOSS)
     good, bad = (estimation_metrics(r, hotter_run, SHORT) for r in (with_loss, frozen))
-    assert good["T"] < 1.0 < 2.0 < bad["T"]
+    assert good["T"] < 0.6 < 1.2 < bad["T"]
     assert good["theta_deg"] < 0.1 and good["sigma_MPa"] < 1.0
-    assert coverage(with_loss, hotter_run)["cover_T"] > 0.9 > 0.5 > coverage(frozen, hotter_run)["cover_T"]
+    assert coverage(with_loss, hotter_run)["cover_T"] > 0.95 > 0.5 > coverage(frozen, hotter_run)["cover_T"]
     assert with_loss["estimate"][-1, 2] > frozen["estimate"][-1, 2]  # the hotter plant, seen
 
 
@@ -178,6 +179,54 @@ def test_jacobian_of_the_thermal_factors_matches_finite_differences():
         np.testing.assert_allclose(A[:5, column], fd, rtol=1e-5, atol=1e-9)
 
 
+def _below_the_heating_band():
+    """A heating state 3 °C below the band (the held branch NO_BRANCH, its slope zero) and its
+    filter plant vector."""
+    from sma_gym import model
+
+    p = SMAArmParams().plant_vector()
+    x = np.array([0.0, 0.0, 0.0, 100e6, 1.0])
+    x[2] = p[model.SLOT.AS0] + x[3] / p[model.SLOT.C_A] - 3.0
+    pw = np.empty_like(p)
+    hybrid.thermal_model(p, 1.0, 1.0, pw)
+    assert model.select_branch(x[1], x[2], x[3], x[4], 5.0, pw) == model.NO_BRANCH
+    return model, p, pw, x
+
+
+def test_divided_difference_sees_the_band_from_below():
+    """With temperature_step δ the T column is the central difference over T ± δ on the branch the
+    state moves along: 3 °C below the band, where the analytic ∂ξ̇/∂T is zero, δ = 5 °C sees it."""
+    model, p, pw, x = _below_the_heating_band()
+    A5, B5, A = np.empty((5, 5)), np.empty(5), np.empty((7, 7))
+    memories = np.array([1.0, 1.0])
+    branch, memory = hybrid.moving_branch(x, 5.0, memories, pw)
+    assert branch == model.HEATING and memory == 1.0
+    hybrid.system_matrix(x, 5.0, model.NO_BRANCH, 1.0, p, pw, A5, B5, A)
+    assert A[hybrid.MARTENSITE, hybrid.TEMPERATURE] == 0.0
+    hybrid.system_matrix(x, 5.0, model.NO_BRANCH, 1.0, p, pw, A5, B5, A, 5.0, branch, memory)
+    up, down = (np.array(model.rates(*x[:2], x[2] + d, x[3], 5.0, branch, memory, pw)) for d in (5.0, -5.0))
+    fd = (up - down) / 10.0
+    fd[3] /= hybrid.SIGMA_SCALE
+    np.testing.assert_allclose(A[:5, hybrid.TEMPERATURE], fd, rtol=1e-12)
+    assert A[hybrid.MARTENSITE, hybrid.TEMPERATURE] < 0.0  # warmer: faster to austenite
+
+
+def test_heat_flow_noise_moves_stress_with_temperature():
+    """An unmodelled heat flow enters P along ∂rates/∂V², not on T alone: σ moves with T by Θ (the
+    truth's σ integrates Θ Ṫ), so a T error is seen in the angle."""
+    model, p, pw, x = _below_the_heating_band()
+    A5, B5, A = np.empty((5, 5)), np.empty(5), np.zeros((7, 7))
+    model.jacobian(x, 5.0, model.NO_BRANCH, 1.0, pw, A5, B5)
+    direction = np.empty(7)
+    hybrid.heat_flow_direction(B5, direction)
+    P = np.zeros((7, 7))
+    hybrid.propagate_covariance(P, A, 1e-3, np.zeros(7), -1.0, 0.25, direction)
+    assert P[2, 2] == pytest.approx(0.25)
+    theta_mpa = p[model.SLOT.THETA_TH] / hybrid.SIGMA_SCALE  # MPa/°C
+    assert P[hybrid.STRESS, 2] == pytest.approx(0.25 * theta_mpa) and theta_mpa > 0.0
+    assert np.all(np.linalg.eigvalsh(P) > -1e-15)
+
+
 # --- the targets on the full study (slow) ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def paper_sweep():
@@ -188,7 +237,7 @@ def paper_sweep():
 
 @pytest.mark.slow
 def test_start_offsets_on_the_paper_profile(paper_sweep):
-    """Nominal plant, T̂ started −3, 0 and +3 °C off: T RMSE after 20 s ≤ 0.5 °C (0.30–0.32)."""
+    """Nominal plant, T̂ started −3, 0 and +3 °C off: T RMSE after 20 s ≤ 0.5 °C (0.19–0.25)."""
     for dT in ("-3", "+0", "+3"):
         m = paper_sweep[f"nominal, T̂ start {dT} °C"]
         assert m["T"] <= 0.5 and m["theta_deg"] <= 0.25 and m["sigma_MPa"] <= 3.0, (dT, m)
@@ -197,10 +246,19 @@ def test_start_offsets_on_the_paper_profile(paper_sweep):
 
 @pytest.mark.slow
 def test_convection_mismatch_on_the_paper_profile(paper_sweep):
-    """h0 × 0.8 and × 1.2: T RMSE after 20 s ≤ 1.5 °C (0.94, 0.28), θ ≤ 0.25°, σ ≤ 3 MPa, where every
+    """h0 × 0.8 and × 1.2: T RMSE after 20 s ≤ 1.5 °C (0.93, 0.25), θ ≤ 0.25°, σ ≤ 3 MPa, where every
     ξ-free estimator is 5–8 °C off."""
     for f in ("0.8", "1.2"):
         m = paper_sweep[f"h0 × {f}"]
+        assert m["T"] <= 1.5 and m["theta_deg"] <= 0.25 and m["sigma_MPa"] <= 3.0, (f, m)
+
+
+@pytest.mark.slow
+def test_heat_capacity_mismatch_on_the_paper_profile(paper_sweep):
+    """c_p × 0.8 and × 1.2 (both heat rates off by 1/s): T RMSE after 20 s ≤ 1.5 °C (0.81, 0.55),
+    θ ≤ 0.25°, σ ≤ 3 MPa; with the analytic T column (temperature_step 0) c_p × 0.8 is 3.2 °C."""
+    for f in ("0.8", "1.2"):
+        m = paper_sweep[f"c_p × {f}"]
         assert m["T"] <= 1.5 and m["theta_deg"] <= 0.25 and m["sigma_MPa"] <= 3.0, (f, m)
 
 
