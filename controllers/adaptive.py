@@ -26,6 +26,14 @@ figures: docs/controllers.md, "Adaptive sliding mode"):
   since b̂ was last pinned (``heating_uncertainty`` per °C: R and c_p ±20 % make the model's
   heating rate up to ≈ 45 % off). Inside the margin the heating rate is capped at
   ``band_heating_rate`` above the loss until the wire transforms.
+- **held-setpoint recovery**: once the arm has stayed within ``settle_band`` of an unchanged
+  reference for ``held_after`` s, â holds the model error of that point; an excursion out of the
+  band then comes from a disturbance (a load picked up changes the stress, so the wire must heat
+  to a new point of the branch), not from the approach. While it is out, on heating, nothing
+  transforms and the surface on θ_ref (e − λ_ω ω̂) lies above ``settle_band`` (the arm is not
+  yet rising back), the law heats at the capped rate, instead of the sliding term's few °C/s
+  from inside the boundary layer: too slow, and â, adapting on the excursion meanwhile, winds
+  up and the arm overshoots on the heating side, which only cooling through the hysteresis undoes.
 
 The branch follows the error with the same hysteresis as the other model-based laws
 (``SWITCH_BAND``), and the surface aims ``approach_margin`` (heating) or ``cooling_margin``
@@ -71,7 +79,9 @@ class AdaptiveTuning:
     adapts; factor_min / factor_max the projection of â; transform_rate (1/s) |d̂| that counts as
     transforming; offset_tau (s) time constant of b̂; reach_margin (°C) the least margin below
     where the arm moves on at which full power stops; heating_uncertainty (–) the margin's growth
-    per °C the model integrates; band_heating_rate (°C/s) the heating cap inside the margin;
+    per °C the model integrates; band_heating_rate (°C/s) the heating cap inside the margin and while
+    recovering a held setpoint; settle_band (rad) the error band of a held setpoint; held_after (s)
+    how long the arm must stay in it before an excursion counts as a disturbance (inf: never);
     approach_margin / cooling_margin (rad) how far short the law aims on heating / cooling;
     switch_band (rad) the branch hysteresis.
     """
@@ -81,8 +91,8 @@ class AdaptiveTuning:
     lag: float = ARM_LAG
     surface_lag: float = 0.3
     min_slope: float = math.radians(1.0)
-    gamma: float = 60.0
-    adaptation_band: float = 0.03
+    gamma: float = 80.0
+    adaptation_band: float = 0.035
     factor_min: float = -0.6
     factor_max: float = 1.5
     transform_rate: float = 0.1
@@ -90,13 +100,15 @@ class AdaptiveTuning:
     reach_margin: float = 3.0
     heating_uncertainty: float = 0.45
     band_heating_rate: float = 20.0
+    settle_band: float = math.radians(0.5)
+    held_after: float = 1.0
     approach_margin: float = math.radians(0.2)
     cooling_margin: float = math.radians(0.6)
     switch_band: float = SWITCH_BAND
 
     def __post_init__(self) -> None:
         positive = ("eta", "boundary", "adaptation_band", "min_slope", "transform_rate", "offset_tau")
-        positive += ("band_heating_rate",)
+        positive += ("band_heating_rate", "settle_band")
         nonnegative = ("lag", "surface_lag", "gamma", "reach_margin", "heating_uncertainty")
         nonnegative += ("approach_margin", "cooling_margin")
         for name in positive + nonnegative:
@@ -109,6 +121,8 @@ class AdaptiveTuning:
             raise ValueError(
                 f"need -1 < factor_min <= 0 <= factor_max, got {self.factor_min!r}, {self.factor_max!r}"
             )
+        if not (is_real(self.held_after) and self.held_after > 0):  # inf: no held-setpoint recovery
+            raise ValueError(f"held_after must be a number > 0 (s, inf for never), got {self.held_after!r}")
         margins = max(self.approach_margin, self.cooling_margin)
         if not (math.isfinite(self.switch_band) and margins < self.switch_band):
             raise ValueError(
@@ -159,6 +173,8 @@ class AdaptiveSlidingMode:
         self._last_temperature: float | None = None
         self.transforming = False  # d̂ says ξ moves in the present branch's direction
         self._last_ref: float | None = None
+        self._held = 0.0  # s the arm has stayed within settle_band of the present reference
+        self.recovering = False  # the arm left a held setpoint and is not back in its band yet
 
     @property
     def branch(self) -> str:
@@ -188,6 +204,20 @@ class AdaptiveSlidingMode:
         else:
             self.offset = max(self.offset, target)
 
+    def _track_hold(self, ref_changed: bool, error: float) -> None:
+        """Update the time (s) the arm has held the present reference within settle_band and the
+        recovery flag: set when it leaves the band after a hold of ``held_after``, cleared when it is
+        back in the band or the reference changes (see the module doc)."""
+        t = self.tuning
+        if ref_changed:
+            self._held, self.recovering = 0.0, False
+        elif abs(error) < t.settle_band:
+            self._held += self.dt
+            self.recovering = False
+        else:
+            self.recovering = self.recovering or self._held >= t.held_after
+            self._held = 0.0
+
     def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
         x = read_estimate(info, self.state_key)
         if x.size <= UNKNOWN_INPUT:
@@ -200,6 +230,7 @@ class AdaptiveSlidingMode:
         ref_rate = 0.0 if self._last_ref is None else (ref - self._last_ref) / self.dt
         if abs(ref_rate) * self.dt > t.boundary:  # a step, not a slope: no feed-forward
             ref_rate = 0.0
+        self._track_hold(self._last_ref is not None and ref != self._last_ref, ref - x[0])
         self._last_ref = ref
         error = ref - x[0]
         self.selector.update(error)
@@ -213,6 +244,7 @@ class AdaptiveSlidingMode:
         hold = holding_voltage(temperature, self.params) ** 2
         u = (1.0 + self.factor) * hold + self._power_per_heating_rate * (ref_rate + t.eta * sat) / slope
         u_max = self.u_max
+        s_ref = error - t.surface_lag * x[1]  # the surface on θ_ref itself (no aim offset)
         if heating:
             # T_c's uncertainty grows with the temperature change the model integrated since b̂ was
             # pinned (R and c_p ±20 %: the model's heating rate is up to ≈ 45 % off)
@@ -224,8 +256,9 @@ class AdaptiveSlidingMode:
             elif not self.transforming:
                 heat = self._power_per_heating_rate * t.band_heating_rate
                 u_max = min(u_max, max(1.0 + self.factor, 1.0) * hold + heat)
+                if self.recovering and s_ref > t.settle_band:
+                    u = u_max  # a disturbance pushed the arm off a held point: heat at the cap
         # the adaptation integrates the surface on θ_ref itself, so the aim's offset is taken out too
-        s_ref = error - t.surface_lag * x[1]
         saturated = (u >= u_max and s_ref > 0) or (u <= 0.0 and s_ref < 0)
         if abs(s_ref) < t.adaptation_band and not saturated:
             factor = self.factor + self.dt * t.gamma * s_ref

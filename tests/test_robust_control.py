@@ -15,8 +15,8 @@ from sma_gym.env import REFERENCE_MARGIN_RAD, SMAArmEnv
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import reachable_range
 from sma_gym.tasks import Reference
-from training import benchmark
-from training.scenarios import MISMATCH_FIELDS, Scenario, make_scenario
+from training import benchmark, robustness
+from training.scenarios import MISMATCH_FIELDS, RECOVERY_TARGET_S, Scenario, make_scenario
 
 TIGHT_T_MAX = 90.0  # °C: below the ≈ 91.5 °C that the top of the stroke needs
 
@@ -83,6 +83,10 @@ def test_bad_arguments(nominal_env):
         AdaptiveTuning(cooling_margin=1.0)
     with pytest.raises(ValueError, match="factor_min"):
         AdaptiveTuning(factor_min=0.5)
+    with pytest.raises(ValueError, match="held_after"):
+        AdaptiveTuning(held_after=0.0)
+    with pytest.raises(ValueError, match="settle_band"):
+        AdaptiveTuning(settle_band=-0.01)
     law = AdaptiveSlidingMode.from_env(nominal_env)
     with pytest.raises(ValueError, match="unknown-input"):
         law.act(np.zeros(2), {"estimate": np.zeros(4), "reference": 0.0})
@@ -157,6 +161,52 @@ def test_adaptation_and_unknown_input_are_what_settle_mismatch(nominal_env):
         assert m["status"] == "not settled", (seed, m["per_step"])
 
 
+def test_held_setpoint_recovery_brings_the_picked_up_load_back(nominal_env):
+    """`disturbance` up to the load's release: the arm held at mid-stroke is back within 0.5° in
+    ≤ 5 s of the load step; without the held-setpoint recovery (held_after = inf) it is not."""
+    scenario = first_steps(make_scenario("disturbance"), 2)
+    scenario = dataclasses.replace(scenario, events=scenario.events[:1])
+    full, _ = run(AdaptiveSlidingMode.from_env(nominal_env), scenario)
+    never, _ = run(AdaptiveSlidingMode.from_env(nominal_env, held_after=math.inf), scenario)
+    assert full["per_step"][0]["settle_05_s"] < 5.0  # the held setpoint itself, before the load
+    assert full["recovery"][0]["recovery_s"] <= RECOVERY_TARGET_S, full["recovery"]
+    assert never["recovery"][0]["recovery_s"] > RECOVERY_TARGET_S, never["recovery"]
+
+
+def test_held_setpoint_recovery_engages_only_after_a_hold(nominal_env):
+    """The flag is set when the arm leaves the settle band after ``held_after`` s inside it at an
+    unchanged reference, not on an approach or a short visit, and clears back in the band or on a
+    new reference."""
+    law = AdaptiveSlidingMode.from_env(nominal_env)
+    band, steps_to_hold = law.tuning.settle_band, round(law.tuning.held_after / law.dt)
+
+    def visit(inside_steps, ref_changed=False):
+        for _ in range(inside_steps):
+            law._track_hold(False, 0.5 * band)
+        law._track_hold(ref_changed, 2 * band)
+        return law.recovering
+
+    assert not visit(0) and not visit(steps_to_hold - 1)  # an approach, a short visit
+    assert visit(steps_to_hold) and law._held == 0.0
+    law._track_hold(False, 2 * band)
+    assert law.recovering  # stays set while out
+    law._track_hold(False, 0.0)
+    assert not law.recovering  # back in the band
+    assert visit(steps_to_hold)
+    law._track_hold(True, 2 * band)
+    assert not law.recovering  # a new reference
+    law.reset()
+    assert not law.recovering and law._held == 0.0
+
+
+def test_held_setpoint_recovery_leaves_the_noisy_staircase_alone(nominal_env):
+    """On `noisy` (5× the noise) the law acts bit for bit as without the recovery."""
+    scenario = make_scenario("noisy")
+    m, with_it = run(AdaptiveSlidingMode.from_env(nominal_env), scenario)
+    _, without = run(AdaptiveSlidingMode.from_env(nominal_env, held_after=math.inf), scenario)
+    assert m["status"] == "ok" and np.array_equal(with_it.voltage, without.voltage)
+
+
 def test_pole_placement_refuses_poles_it_cannot_keep_stable(nominal_env):
     with pytest.raises(ValueError, match=r"not robust: .* \|z\| = 1\.\d+ >= 1"):
         controllers.PolePlacement.from_env(nominal_env, poles=(-0.8, -4.0, -8.0, -20.0))
@@ -180,6 +230,30 @@ def test_adaptive_law_meets_the_mismatch_targets(nominal_env):
     assert m["steady_error_deg"] <= 0.3
     assert m["rmse_deg"] <= pid["rmse_deg"]
     assert m["time_over_T_max_s"] == 0.0
+
+
+@pytest.mark.slow
+def test_adaptive_law_meets_the_robustness_study_targets():
+    """`sma-gym benchmark --robustness 20 --controllers pid,adaptive-sliding`'s draw: median RMSE no
+    worse than PID's, every step settled on ≥ 95 % of the plants, worst steady error ≤ 0.3°."""
+    plants = robustness.draw_plants(20)
+    runs = robustness.run_study(("pid", "adaptive-sliding"), plants, progress=lambda line: None)
+    pid, law = (robustness.summarise(runs[c]) for c in ("pid", "adaptive-sliding"))
+    assert law["rmse_median_deg"] <= pid["rmse_median_deg"], (law, pid)
+    assert law["plants_all_settled"] >= 0.95
+    assert law["worst_steady_error_deg"] <= 0.3
+    assert law["plants_over_T_max"] == 0.0
+
+
+@pytest.mark.slow
+def test_adaptive_law_recovers_the_heating_side_load_step_and_settles_the_nominal_scenarios(nominal_env):
+    m, _ = run(AdaptiveSlidingMode.from_env(nominal_env), make_scenario("disturbance"))
+    heating = [r for r in m["recovery"] if r["side"] == "heating"]
+    assert heating and all(r["recovery_s"] <= RECOVERY_TARGET_S for r in heating), m["recovery"]
+    assert m["status"].startswith("ok")
+    for name in ("step-up", "staircase", "random-setpoints", "noisy", "sine"):
+        m, _ = run(AdaptiveSlidingMode.from_env(nominal_env), make_scenario(name))
+        assert m["status"] == "ok" and m["time_over_T_max_s"] == 0.0, (name, m["status"])
 
 
 @pytest.mark.slow

@@ -112,7 +112,7 @@ CASES = {
 }
 
 DIGESTS = {
-    "controller-adaptive-sliding": "501d6ef47f48ef26",
+    "controller-adaptive-sliding": "9c6aedf4e0292151",
     "controller-lqr": "f08272c2abb420e1",
     "controller-mpc": "7c311d3f0d094a83",
     "controller-pid": "2d81eb7f4980f787",
