@@ -50,6 +50,9 @@ COUNT_SUBSTEPS, COUNT_MAX_REJECTIONS, COUNT_INPUT = 0, 1, 2
 N_COUNTS = 3
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# the bodies below take the state size n: called with a literal 4 or 5 and inlined, their loops are
+# unrolled and their tuples held in registers
+_jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 def state_scale(n: int) -> np.ndarray:
@@ -149,17 +152,38 @@ def euler_matrix(x, h, p, F):
 
 
 @_jit
+def _column_of_ap(P, c, augmented, a10, a11, a13, a22, a31, a32, a34):
+    """Column ``c`` of M = A P as a 5-tuple (entry 4 is 0; rows of A as in :func:`predict`)."""
+    p1 = P[1, c]
+    m3 = a31 * p1 + a32 * P[2, c]
+    if augmented:
+        m3 += a34 * P[4, c]
+    return (p1, a10 * P[0, c] + a11 * p1 + a13 * P[3, c], a22 * P[2, c], m3, 0.0)
+
+
+@_jit
 def predict(x, P, d, V, settings, counts, p):
+    """:func:`predict_n` for a state of 4 or 5 entries (``x`` (n,), ``P`` (n, n))."""
+    if x.shape[0] == 4:
+        predict_n(x, P, d, V, settings, counts, p, 4)
+    elif x.shape[0] == 5:
+        predict_n(x, P, d, V, settings, counts, p, 5)
+    else:
+        raise ValueError("predict: the state must have 4 or 5 entries")
+
+
+@_jit_inline
+def predict_n(x, P, d, V, settings, counts, p, n):
     """Time update over one control interval: ``n_sub`` Euler sub-steps at voltage V, in place.
 
     x ← f(x, V) + φ d, P ← F P Fᵀ + Q_sub at every sub-step, φ = [0, 0, 0, Ω h]ᵀ. With
     ``INPUT_STATE`` the unknown input is the state x[4] (a random walk) and ``d`` is ignored.
     F = I + h A is used through the sparsity of A: F P Fᵀ = P + h (M + Mᵀ) + h² M Aᵀ, M = A P.
+    M is a tuple of its columns (no array is allocated); ``n`` = 4 or 5 is the state size.
     """
-    n = x.shape[0]
     h = settings[SET_H]
     augmented = counts[COUNT_INPUT] == INPUT_STATE
-    M = np.empty((n, n))
+    hh = h * h
     for _ in range(counts[COUNT_SUBSTEPS]):
         th, T = x[0], x[2]
         a10, a11, a13, a22, a31, a32, a34 = model_jacobian_entries(th, T, x[3], p)
@@ -171,23 +195,23 @@ def predict(x, P, d, V, settings, counts, p):
         x[1] += h * r1
         x[2] += h * r2
         x[3] += h * (r3 + p[SLOT.TRANSFORMATION] * dd / SIGMA_SCALE)
-        # M = A P, row by row (the rows of A)
-        for j in range(n):
-            M[0, j] = P[1, j]
-            M[1, j] = a10 * P[0, j] + a11 * P[1, j] + a13 * P[3, j]
-            M[2, j] = a22 * P[2, j]
-            M[3, j] = a31 * P[1, j] + a32 * P[2, j]
-            if augmented:
-                M[3, j] += a34 * P[4, j]
-                M[4, j] = 0.0
-        hh = h * h
+        # M = A P by columns, M[i, j] = columns[j][i], from P before this sub-step's update
+        a = (a10, a11, a13, a22, a31, a32, a34)
+        c0 = _column_of_ap(P, 0, augmented, *a)
+        c1 = _column_of_ap(P, 1, augmented, *a)
+        c2 = _column_of_ap(P, 2, augmented, *a)
+        c3 = _column_of_ap(P, 3, augmented, *a)
+        c4 = _column_of_ap(P, 4, augmented, *a) if augmented else (0.0, 0.0, 0.0, 0.0, 0.0)
+        columns = (c0, c1, c2, c3, c4)
         for i in range(n):
             # (M Aᵀ)[i, j] = Σ_k M[i, k] A[j, k]
-            m0, m1, m2, m3 = M[i, 0], M[i, 1], M[i, 2], M[i, 3]
-            m4 = M[i, 4] if augmented else 0.0
+            row = (c0[i], c1[i], c2[i], c3[i], c4[i])  # M[i, :]
+            m0, m1, m2, m3 = row[0], row[1], row[2], row[3]
+            m4 = row[4] if augmented else 0.0
             mat = (m1, a10 * m0 + a11 * m1 + a13 * m3, a22 * m2, a31 * m1 + a32 * m2 + a34 * m4, 0.0)
+            column_i = columns[i]  # M[:, i]
             for j in range(i, n):
-                v = P[i, j] + h * (M[i, j] + M[j, i]) + hh * mat[j]
+                v = P[i, j] + h * (row[j] + column_i[j]) + hh * mat[j]
                 P[i, j] = v
                 P[j, i] = v
         for i in range(n):
@@ -196,22 +220,38 @@ def predict(x, P, d, V, settings, counts, p):
 
 @_jit
 def correct(x, P, e, R):
-    """Measurement update with H = [1, 0, …], Joseph form, in place; ``e`` = y − θ̂ (prior)."""
+    """:func:`correct_n` for a state of any size n (``x`` (n,), ``P`` (n, n))."""
     n = x.shape[0]
+    if n == 4:
+        correct_n(x, P, e, R, 4)
+    elif n == 5:
+        correct_n(x, P, e, R, 5)
+    else:
+        correct_n(x, P, e, R, n)
+
+
+@_jit_inline
+def correct_n(x, P, e, R, n):
+    """Measurement update with H = [1, 0, …], Joseph form, in place; ``e`` = y − θ̂ (prior).
+
+    P ← (I − K H) P (I − K H)ᵀ + K R Kᵀ, K = P[:, 0] / S, with A = (I − K H) P = P − K P[0, :].
+    No array is allocated: K and A are formed entry by entry from the prior P, whose entries the
+    update reads before it writes them (rows and, within a row, columns last to first; row and
+    column 0, which K and A read, are written last). ``n``: the state size.
+    """
     S = P[0, 0] + R
-    K = np.empty(n)
     for i in range(n):
-        K[i] = P[i, 0] / S
-    for i in range(n):
-        x[i] += K[i] * e
-    # (I − K H) P (I − K H)ᵀ + K R Kᵀ, with (I − K H) P = P − K P[0, :]
-    A = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            A[i, j] = P[i, j] - K[i] * P[0, j]
-    for i in range(n):
-        for j in range(i, n):
-            v = 0.5 * ((A[i, j] - A[i, 0] * K[j]) + (A[j, i] - A[j, 0] * K[i])) + K[i] * R * K[j]
+        x[i] += P[i, 0] / S * e
+    for i in range(n - 1, -1, -1):
+        k_i = P[i, 0] / S
+        a_i0 = P[i, 0] - k_i * P[0, 0]  # A[i, 0]
+        p_0i = P[0, i]
+        for j in range(n - 1, i - 1, -1):
+            k_j = P[j, 0] / S
+            a_ij = P[i, j] - k_i * P[0, j]
+            a_ji = P[j, i] - k_j * p_0i
+            a_j0 = P[j, 0] - k_j * P[0, 0]
+            v = 0.5 * ((a_ij - a_i0 * k_j) + (a_ji - a_j0 * k_i)) + k_i * R * k_j
             P[i, j] = v
             P[j, i] = v
 
@@ -262,6 +302,16 @@ def _all_finite(x, P):
 
 @_jit
 def filter_step(x, P, memory, y, V, constants):
+    """:func:`filter_step_n` for the state size of ``x`` (4 or 5): the estimators' compiled step."""
+    if x.shape[0] == 4:
+        return filter_step_n(x, P, memory, y, V, constants, 4)
+    if x.shape[0] == 5:
+        return filter_step_n(x, P, memory, y, V, constants, 5)
+    raise ValueError("filter_step: the state must have 4 or 5 entries")
+
+
+@_jit_inline
+def filter_step_n(x, P, memory, y, V, constants, n):
     """One control interval of the EKF-UI / EKF / augmented EKF, in place; returns an event code.
 
     A non-finite ``y`` or ``V`` returns EVENT_BAD_INPUT and changes nothing; V is clipped to
@@ -276,7 +326,7 @@ def filter_step(x, P, memory, y, V, constants):
     if not (math.isfinite(y) and math.isfinite(V)):
         return EVENT_BAD_INPUT
     V = min(max(V, 0.0), settings[SET_VMAX])
-    predict(x, P, memory[MEMORY_D], V, settings, counts, p)
+    predict_n(x, P, memory[MEMORY_D], V, settings, counts, p, n)
     e = y - x[0]
     R = settings[SET_R]
     S = P[0, 0] + R
@@ -291,7 +341,7 @@ def filter_step(x, P, memory, y, V, constants):
             return EVENT_REINIT
         return EVENT_GATED
     memory[MEMORY_REJECTED] = 0.0
-    correct(x, P, e, R)
+    correct_n(x, P, e, R, n)
     if counts[COUNT_INPUT] == INPUT_SLIDING:
         memory[MEMORY_D] = -settings[SET_RHO] * saturation(e, settings[SET_EPS])
     if not _all_finite(x, P):

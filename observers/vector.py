@@ -9,14 +9,16 @@ equals N scalar ones bit for bit.
 :class:`SMAArmEstimatedVectorEnv` is ``gym.make_vec("sma_gym:SMAArmEstimated-v0", num_envs=N,
 vectorization_mode="vector_entry_point")``: the native plant vector env
 (:class:`sma_gym.vector_env.SMAArmVectorEnv`) with a batched observer in place of N
-:class:`~observers.wrapper.EstimatedStateWrapper`; one parallel loop steps each arm
-(:func:`sma_gym.env_kernel.step_env`) and then its filter on the new measurement. It equals a
-``SyncVectorEnv`` of ``SMAArmEstimated-v0`` step by step, across autoresets.
+:class:`~observers.wrapper.EstimatedStateWrapper`: the plant's parallel loop
+(:func:`sma_gym.env_kernel.step_batch`) steps every arm, then a second one each arm's filter on
+its new measurement (:func:`filter_after_plant_batch`; below ``SEPARATE_LOOPS_MIN_ARMS`` arms one
+serial loop does both per arm, :func:`plant_and_filter_batch`). It equals a ``SyncVectorEnv`` of
+``SMAArmEstimated-v0`` step by step, across autoresets.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numba
@@ -57,6 +59,11 @@ __all__ = [
 PLANT_VOLTAGE, PLANT_ACTIVE = env_kernel.STEP_ARG.voltage, env_kernel.STEP_ARG.active
 PLANT_FLAGS, PLANT_OBS = env_kernel.STEP_ARG.step_flags, env_kernel.STEP_ARG.observations
 STEP_FLAG, PLANT_OBSERVATION = env_kernel.STEP_FLAG, env_kernel.PLANT_OBSERVATION  # their columns
+
+# From this many arms the plant and the filters run in two loops, not one: one loop with both bodies
+# runs ≈ 15 % slower per arm (at N = 16 to 4096), which outweighs the second call's dispatch (≈ 1 µs)
+# from a few arms on.
+SEPARATE_LOOPS_MIN_ARMS = 8
 
 ESTIMATED_INFO_KEYS = (
     *INFO_KEYS,
@@ -113,6 +120,10 @@ def filter_step_batch_serial(state, y, V, ref, active, constants, out, events):
 
 def _plant_and_filter_one(i, plant, state, constants, out, events):
     env_kernel.step_env(i, *plant)
+    _filter_after_plant_one(i, plant, state, constants, out, events)
+
+
+def _filter_after_plant_one(i, plant, state, constants, out, events):
     active, V, flags, obs = plant[PLANT_ACTIVE], plant[PLANT_VOLTAGE], plant[PLANT_FLAGS], plant[PLANT_OBS]
     if active[i] and flags[i, STEP_FLAG.finite]:
         x, P, memory = state
@@ -126,18 +137,25 @@ def _plant_and_filter_one(i, plant, state, constants, out, events):
 
 
 def plant_and_filter_batch(plant, state, constants, out, events):
-    """One step of every arm and then of its filter, in one parallel loop: per arm
-    :func:`sma_gym.env_kernel.step_env` (``plant``: the arguments of ``env_kernel.step_batch`` as a
-    tuple) and :func:`observers.kernel.step_observe_into` on its new measurement (the other
+    """One step of every arm and then of its filter, in one loop on one core (small batches): per
+    arm :func:`sma_gym.env_kernel.step_env` (``plant``: the arguments of ``env_kernel.step_batch``
+    as a tuple) and :func:`observers.kernel.step_observe_into` on its new measurement (the other
     arguments as in :func:`filter_step_batch`)."""
-    for i in numba.prange(plant[0].shape[0]):
-        _plant_and_filter_one(i, plant, state, constants, out, events)
-
-
-def plant_and_filter_batch_serial(plant, state, constants, out, events):
-    """:func:`plant_and_filter_batch` on one core (small batches)."""
     for i in range(plant[0].shape[0]):
         _plant_and_filter_one(i, plant, state, constants, out, events)
+
+
+def filter_after_plant_batch(plant, state, constants, out, events):
+    """The filter half of :func:`plant_and_filter_batch`, after ``env_kernel.step_batch(*plant)``:
+    each filter of an arm the plant stepped, on that arm's new measurement, over the cores."""
+    for i in numba.prange(plant[0].shape[0]):
+        _filter_after_plant_one(i, plant, state, constants, out, events)
+
+
+def filter_after_plant_batch_serial(plant, state, constants, out, events):
+    """:func:`filter_after_plant_batch` on one core (small batches)."""
+    for i in range(plant[0].shape[0]):
+        _filter_after_plant_one(i, plant, state, constants, out, events)
 
 
 BATCH_TEMPLATES = {
@@ -146,8 +164,10 @@ BATCH_TEMPLATES = {
     "filter_step_batch": (filter_step_batch, {"parallel": True}),
     "filter_step_batch_serial": (filter_step_batch_serial, {}),
     "_plant_and_filter_one": (_plant_and_filter_one, {}),
-    "plant_and_filter_batch": (plant_and_filter_batch, {"parallel": True}),
-    "plant_and_filter_batch_serial": (plant_and_filter_batch_serial, {}),
+    "_filter_after_plant_one": (_filter_after_plant_one, {}),
+    "filter_after_plant_batch": (filter_after_plant_batch, {"parallel": True}),
+    "filter_after_plant_batch_serial": (filter_after_plant_batch_serial, {}),
+    "plant_and_filter_batch": (plant_and_filter_batch, {}),
 }
 
 
@@ -180,7 +200,11 @@ class BatchedObserver:
         functions = specialise(self.kernel, BATCH_TEMPLATES)
         big = n >= PARALLEL_MIN_ENVS
         self._batch = functions.filter_step_batch if big else functions.filter_step_batch_serial
-        self._fused = functions.plant_and_filter_batch if big else functions.plant_and_filter_batch_serial
+        self._one_loop = functions.plant_and_filter_batch
+        self._after_plant = (
+            functions.filter_after_plant_batch if big else functions.filter_after_plant_batch_serial
+        )
+        self._separate_loops = n >= SEPARATE_LOOPS_MIN_ARMS
         self.default_start = self.initial_state(None)
         self.reset(np.arange(n))
 
@@ -246,10 +270,17 @@ class BatchedObserver:
         self._batch(self._state_arrays, y, V, ref, active, self.kernel.constants, self._out, self.events)
         return self.events
 
-    def advance_with_plant(self, plant: tuple) -> None:
+    def advance_with_plant(self, plant: tuple, plant_kernel: Callable[..., None]) -> None:
         """One step of every arm (``plant``: the arguments of ``env_kernel.step_batch``) and then of
-        its filter on the arm's new measurement, for the arms the plant stepped."""
-        self._fused(plant, self._state_arrays, self.kernel.constants, self._out, self.events)
+        its filter on the arm's new measurement, for the arms the plant stepped. From
+        ``SEPARATE_LOOPS_MIN_ARMS`` filters on, ``plant_kernel(*plant)`` (``env_kernel.step_batch`` or
+        its serial twin) steps every arm first and a second loop every filter (the same arithmetic
+        per arm, so the same bits); below, one loop does both."""
+        if self._separate_loops:
+            plant_kernel(*plant)
+            self._after_plant(plant, self._state_arrays, self.kernel.constants, self._out, self.events)
+        else:
+            self._one_loop(plant, self._state_arrays, self.kernel.constants, self._out, self.events)
         if (self.events == EVENT_BAD_INPUT).any():  # cannot happen: obs and voltages are finite
             bad = np.flatnonzero(self.events < 0).tolist()
             raise RuntimeError(f"observer input not finite at arms {bad}")
@@ -307,7 +338,7 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
         self.observer.reset(rows, self._obs[rows, PLANT_OBSERVATION.reference], self._start)
 
     def _advance_arms(self, active: np.ndarray) -> None:
-        self.observer.advance_with_plant(self._plant_args(active))
+        self.observer.advance_with_plant(self._plant_args(active), self._kernel)
 
     def _observations(self) -> np.ndarray:
         return self.observer.observation

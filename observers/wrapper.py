@@ -20,12 +20,13 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium import spaces
 
 from observers import kernel
 from observers.estimators import ESTIMATORS, make_estimator
-from observers.kernel import OBS_HIGH, OBS_LOW, step_observe_into  # the last bound per kernel (template)
+from observers.kernel import OBS_HIGH, OBS_LOW
 from sma_gym.env import SMAArmEnv
 from sma_gym.params import SMAArmParams
 
@@ -47,19 +48,6 @@ def observer_keywords() -> tuple[str, ...]:
 
 
 OBSERVER_KEYWORDS = observer_keywords()  # those of the built-in estimators
-
-
-# A template compiled per estimator kernel by observers.kernel.specialise (names bound there).
-def step_observe_plant(x, P, memory, plant_observation, V, constants, observation, estimate, estimate_std):
-    """:func:`observers.kernel.step_observe_into` on the plant's float32 observation
-    ``[θ_measured, θ_ref]`` (rad), into the caller's ``observation`` (6,) float32, ``estimate``
-    (5,) and ``estimate_std`` (4,); returns the event code (the wrapper's step)."""
-    y, reference = np.float64(plant_observation[0]), np.float64(plant_observation[1])
-    out = (observation, estimate, estimate_std)
-    return step_observe_into(x, P, memory, y, V, reference, constants, out)
-
-
-WRAPPER_TEMPLATES = {**kernel.SCALAR_TEMPLATES, "step_observe_plant": (step_observe_plant, {})}
 
 
 class EstimatedStateWrapper(gym.Wrapper):
@@ -102,13 +90,28 @@ class EstimatedStateWrapper(gym.Wrapper):
             )
         self.observer_name = observer
         self.observer = make_estimator(observer, params, base.dt, **tuning)
-        state, functions = self.observer.state, kernel.specialise(self.observer.kernel, WRAPPER_TEMPLATES)
+        state = self.observer.state
         # the filter's arrays and compiled steps, looked up once (the step is on the hot path)
         self._filter = (state.x, state.P, state.memory)
         self._constants = self.observer.kernel.constants
-        self._step_observe_plant = functions.step_observe_plant
-        self._estimate_and_observe = functions.estimate_and_observe
+        self._step_observe_into = self._compiled_step()
+        self._estimate_and_observe = kernel.compiled(self.observer.kernel).estimate_and_observe
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+
+    def _compiled_step(self):
+        """The machine-code entry of :func:`observers.kernel.step_observe_into` compiled for this
+        filter's arrays and float inputs (:func:`_compiled_for`)."""
+        dispatcher = kernel.compiled(self.observer.kernel).step_observe_into
+        return _compiled_for(dispatcher, *self._filter, 0.0, 0.0, 0.0, self._constants, _new_outputs())
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_step_observe_into"]  # machine code, not picklable: compiled again on loading
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._step_observe_into = self._compiled_step()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         options = dict(options) if options else {}
@@ -117,29 +120,40 @@ class EstimatedStateWrapper(gym.Wrapper):
         self.observer.reset(x0=x0)
         x, P, memory = self._filter
         observation, estimate, std = self._estimate_and_observe(x, P, memory, float(obs[1]), self._constants)
-        return observation, self._add_info(info, obs, estimate, std, kernel.EVENT_NONE)
+        return observation, self._add_info(info, obs.item(0), estimate, std, kernel.EVENT_NONE)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         x, P, memory = self._filter
-        observation = np.empty(kernel.N_OBSERVATION, np.float32)  # new arrays: the caller may keep them
-        estimate, std = np.empty(kernel.N_ESTIMATE), np.empty(kernel.N_STD)
-        event = self._step_observe_plant(
-            x, P, memory, obs, info["voltage"], self._constants, observation, estimate, std
-        )
+        out = observation, estimate, std = _new_outputs()  # new arrays: the caller may keep them
+        # Python floats (the float32 measurement and reference exactly): the types it was compiled for
+        y, reference, voltage = obs.item(0), obs.item(1), float(info["voltage"])
+        event = self._step_observe_into(x, P, memory, y, voltage, reference, self._constants, out)
         if event == kernel.EVENT_BAD_INPUT:
             raise ValueError(f"the measured angle must be finite, got {obs[0]!r}")
         self.observer.last_event = event
-        return observation, reward, terminated, truncated, self._add_info(info, obs, estimate, std, event)
+        return observation, reward, terminated, truncated, self._add_info(info, y, estimate, std, event)
 
     @staticmethod
-    def _add_info(info: dict[str, Any], obs, estimate: np.ndarray, std: np.ndarray, event: int):
+    def _add_info(info: dict[str, Any], measured_angle: float, estimate: np.ndarray, std: np.ndarray, event):
         info["estimate"] = estimate
         info["estimate_std"] = std
-        info["measured_angle"] = obs.item(0)  # the float32 measurement as a Python float
+        info["measured_angle"] = measured_angle  # the float32 measurement as a Python float
         info["observer_gated"] = event == kernel.EVENT_GATED
         info["observer_reset"] = event == kernel.EVENT_REINIT
         return info
+
+
+def _new_outputs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty ``(observation (6,) float32, estimate (5,), estimate_std (4,))``."""
+    return np.empty(kernel.N_OBSERVATION, np.float32), np.empty(kernel.N_ESTIMATE), np.empty(kernel.N_STD)
+
+
+def _compiled_for(dispatcher, *args):
+    """The machine-code entry of numba ``dispatcher`` for the types of ``args`` (compiled or loaded
+    from numba's cache now). Calling it skips the dispatcher's type resolution (≈ 0.3 µs a call);
+    it must then get arguments of exactly those types: the wrapper's own arrays, and floats."""
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
 
 
 def make_estimated_env(**kwargs: Any) -> EstimatedStateWrapper:

@@ -235,7 +235,7 @@ def make_estimated_pair(n: int, mode: AutoresetMode, **kwargs):
     return make_pair(n, mode, "sma_gym:SMAArmEstimated-v0", **kwargs)
 
 
-@pytest.mark.parametrize("n", [3, 70])
+@pytest.mark.parametrize("n", [3, 16, 70])  # one plant-and-filter loop; two serial loops; two parallel
 def test_estimated_equals_sync_vector_env_across_autoresets(n):
     from observers.vector import SMAArmEstimatedVectorEnv
 
@@ -285,6 +285,36 @@ def test_batched_observer_equals_scalar_estimators(name):
     np.testing.assert_array_equal(batched.estimate_std, np.array([s.estimate_std for s in scalars]))
     with pytest.raises(ValueError, match="filter 2 must be finite"):
         batched.advance(np.zeros(n), np.where(np.arange(n) == 2, np.nan, 0.0))
+
+
+def _allocations_of_filter_steps(name: str, n: int, steps: int) -> int:
+    """numba's allocation count over ``steps`` serial batched steps of ``n`` filters."""
+    from numba.core.runtime import _nrt_python, rtsys
+
+    from observers import make_estimator
+    from observers.vector import BatchedObserver
+
+    batched = BatchedObserver(make_estimator(name), n)
+    V, y = np.full(n, 2.0), np.full(n, -0.3)
+    batched.advance(V, y)  # compiled and warm
+    enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats().alloc
+        for _ in range(steps):
+            batched.advance(V, y)
+        return rtsys.get_allocation_stats().alloc - before
+    finally:
+        if not enabled:
+            _nrt_python.memsys_disable_stats()
+
+
+@pytest.mark.parametrize("name", ["ekf_ui", "aekf"])
+def test_the_filter_step_allocates_no_arrays(name):
+    """Four times the filters, the same allocations (those of passing the arrays in, per call): a work
+    array per filter step in the EKF's prediction or update would add one per filter and step."""
+    n = 8  # 8 and 32 < PARALLEL_MIN_ENVS: the serial loop
+    assert _allocations_of_filter_steps(name, 4 * n, 20) == _allocations_of_filter_steps(name, n, 20)
 
 
 def test_render_gives_the_scalar_frames():
