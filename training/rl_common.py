@@ -2,8 +2,8 @@
 
 The hyperparameter files in ``training/hyperparams/<algo>.yml`` use the RL Baselines3 Zoo format
 (one entry per env id: ``n_timesteps``, ``policy``, ``n_envs``, ``normalize``, ``env_wrapper``,
-``policy_kwargs``, ``noise_type``/``noise_std`` and the algorithm's own keywords), so the same files
-serve the zoo. Nothing here imports torch or SB3 at module level.
+``env_kwargs``, ``policy_kwargs``, ``noise_type``/``noise_std`` and the algorithm's own keywords),
+so the same files serve the zoo. Nothing here imports torch or SB3 at module level.
 """
 
 from __future__ import annotations
@@ -110,7 +110,8 @@ def _wrapper_list(value: Any) -> tuple[tuple[str, dict[str, Any]], ...]:
 class ZooConfig:
     """One parsed RL-Zoo entry. n_timesteps: agent steps; normalize: VecNormalize keywords or
     None (no normalisation); env_wrapper: ``(class path, kwargs)`` innermost first; algo_kwargs:
-    the rest, passed to the SB3 constructor (policy_kwargs still a string or a dict)."""
+    the rest, passed to the SB3 constructor (policy_kwargs still a string or a dict); env_kwargs:
+    keywords of the training env (e.g. a ``randomize`` box), under those of the command line."""
 
     n_timesteps: int
     policy: str
@@ -118,6 +119,7 @@ class ZooConfig:
     normalize: Mapping[str, Any] | None
     env_wrapper: tuple[tuple[str, Mapping[str, Any]], ...]
     algo_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
     def parse(cls, hyperparams: Mapping[str, Any]) -> ZooConfig:
@@ -140,6 +142,9 @@ class ZooConfig:
             raise ValueError(
                 f"normalize must be true, false or a dict of VecNormalize keywords, got {normalize!r}"
             )
+        env_kwargs = hp.pop("env_kwargs", None) or {}
+        if not isinstance(env_kwargs, Mapping):
+            raise ValueError(f"env_kwargs must be a mapping of env keywords, got {env_kwargs!r}")
         return cls(
             n_timesteps=n_timesteps,
             policy=str(hp.pop("policy", "MlpPolicy")),
@@ -147,6 +152,7 @@ class ZooConfig:
             normalize=None if normalize is None else dict(normalize),
             env_wrapper=_wrapper_list(hp.pop("env_wrapper", None)),
             algo_kwargs=hp,
+            env_kwargs=_exponent_floats(dict(env_kwargs)),
         )
 
     def sb3_kwargs(self, n_actions: int) -> dict[str, Any]:

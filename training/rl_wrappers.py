@@ -4,11 +4,15 @@
 - `ActionRepeat`: the agent acts every ``repeat`` control periods (rewards summed).
 - `OracleState`: the observation is the true state from ``info["state"]`` (the oracle).
 - `AngleHistory`: the observation is a short history of measured angles and applied voltages.
+- `PrecisionReward`: adds terms that pay for the last degree to the env's reward (training only:
+  the saved policy does not record it, the benchmark's metrics decide).
 
 Only numpy and gymnasium are imported here (no torch, no SB3).
 """
 
 from __future__ import annotations
+
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +20,19 @@ from gymnasium import spaces
 
 from controllers.policy import HistoryBuffer, check_count, oracle_observation
 
-__all__ = ["ActionRepeat", "AngleHistory", "HistoryBuffer", "OracleState", "oracle_observation"]
+__all__ = [
+    "PRECISION_REWARD",
+    "ActionRepeat",
+    "AngleHistory",
+    "HistoryBuffer",
+    "OracleState",
+    "PrecisionReward",
+    "oracle_observation",
+    "precision_terms",
+]
+
+PRECISION_REWARD = "training.rl_wrappers.PrecisionReward"
+RAD_PER_DEG = math.pi / 180.0
 
 
 class ActionRepeat(gym.Wrapper):
@@ -81,3 +97,49 @@ class AngleHistory(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return self.buffer.push(obs, info["voltage"]), reward, terminated, truncated, info
+
+
+def precision_terms(
+    error_rad: float, bonus: float, tolerance_deg: float, log_weight: float, log_scale_deg: float,
+    log_cap_deg: float,
+) -> tuple[float, float]:  # fmt: skip
+    """(tolerance bonus, log-shaped term) of one control period for the angle error ``error_rad``.
+
+    bonus · [|e| ≤ tolerance] and log_weight · (1 − min(ln(1 + |e|/e₀) / ln(1 + e_cap/e₀), 1)),
+    e₀ = log_scale_deg, e_cap = log_cap_deg (both °). Both are ≥ 0, so ending early never pays;
+    the log term's slope at |e| → 0 is log_weight / (e₀ ln(1 + e_cap/e₀)) per degree, steep where
+    the env's linear term (its full scale ≈ 14°) hardly changes.
+    """
+    e_deg = abs(error_rad) / RAD_PER_DEG
+    inside = bonus if e_deg <= tolerance_deg else 0.0
+    shaped = math.log1p(e_deg / log_scale_deg) / math.log1p(log_cap_deg / log_scale_deg)
+    return inside, log_weight * (1.0 - min(shaped, 1.0))
+
+
+class PrecisionReward(gym.Wrapper):
+    """The env's reward plus `precision_terms` of the true angle error θ − θ_ref (``info["state"]``,
+    ``info["reference"]``) after the step: a ``bonus`` inside ±``tolerance_deg`` and a log-shaped
+    error term. Put it innermost (inside `ActionRepeat`), so each control period adds its terms.
+    ``info["reward_terms"]`` holds the env's reward and the two added terms of the step.
+    """
+
+    def __init__(
+        self, env: gym.Env, bonus: float = 0.5, tolerance_deg: float = 0.5, log_weight: float = 0.5,
+        log_scale_deg: float = 0.5, log_cap_deg: float = 10.0,
+    ) -> None:  # fmt: skip
+        super().__init__(env)
+        weights = {"bonus": bonus, "log_weight": log_weight}  # >= 0
+        scales = {"tolerance_deg": tolerance_deg, "log_scale_deg": log_scale_deg, "log_cap_deg": log_cap_deg}
+        for name, value in {**weights, **scales}.items():
+            number = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+            if not number or value < 0.0 or (name in scales and value == 0.0):
+                bound = ">= 0" if name in weights else "> 0"
+                raise ValueError(f"PrecisionReward {name} must be a finite number {bound}, got {value!r}")
+        self.terms = tuple(float(v) for v in (bonus, tolerance_deg, log_weight, log_scale_deg, log_cap_deg))
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        inside, shaped = precision_terms(float(info["state"][0]) - float(info["reference"]), *self.terms)
+        terms = {"env": float(reward), "tolerance_bonus": inside, "log_error": shaped}
+        info = {**info, "reward_terms": terms}
+        return obs, float(reward) + inside + shaped, terminated, truncated, info

@@ -9,6 +9,11 @@ A run folder (``--out``) receives:
 - ``evaluations.csv`` (agent steps, wall seconds, mean evaluation return), ``tb/`` (TensorBoard)
   and ``run.json`` (the resolved configuration).
 
+The YAML entry's ``env_kwargs`` (e.g. a ``randomize`` box) are the training env's keywords, under
+those of the command line. Training-only parts stay out of the saved policy: reward wrappers
+(`TRAINING_ONLY_WRAPPERS`) shape the training reward only (evaluations use the env's own reward),
+and ``randomize`` draws the training plants (the policy records the nominal env).
+
 Every run ends with an evaluation (unless one was just made), so ``best/`` and the evaluation
 rows are always the run's own; a fresh run refuses a folder that already holds files unless told
 to clear it (``force``). Every file is written to a temporary name and renamed. Ctrl-C saves a
@@ -46,6 +51,8 @@ HELP = "train PPO, SAC or TD3 on an sma-gym env (hyperparameters from training/h
 DEFAULT_ENV_ID = "SMAArmEstimated-v0"
 EVAL_SEED_OFFSET = 1_000_003
 RUN_FILE = "run.json"  # every run folder holds it: what --force is allowed to clear
+TRAINING_ONLY_WRAPPERS = ("training.rl_wrappers.PrecisionReward",)  # reward only: not in the policy
+TRAINING_ONLY_ENV_KWARGS = ("randomize",)  # the training plants' box: the policy records the nominal env
 VEC_ENVS = ("native", "dummy")
 
 
@@ -122,6 +129,24 @@ def resolve(config: TrainConfig) -> tuple[ZooConfig, tuple[tuple[str, dict[str, 
     return zoo, tuple(chain)
 
 
+def with_yaml_env_kwargs(config: TrainConfig, zoo: ZooConfig) -> TrainConfig:
+    """``config`` with the YAML entry's ``env_kwargs`` under its own (the command line's win)."""
+    import dataclasses
+
+    return dataclasses.replace(config, env_kwargs={**zoo.env_kwargs, **config.env_kwargs})
+
+
+def policy_chain(chain) -> tuple[tuple[str, dict[str, Any]], ...]:
+    """The wrapper chain without `TRAINING_ONLY_WRAPPERS`: what the policy sees and what it is
+    evaluated through."""
+    return tuple((name, kwargs) for name, kwargs in chain if name not in TRAINING_ONLY_WRAPPERS)
+
+
+def nominal_env_kwargs(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` without `TRAINING_ONLY_ENV_KWARGS`: the env a saved policy records."""
+    return {k: v for k, v in env_kwargs.items() if k not in TRAINING_ONLY_ENV_KWARGS}
+
+
 def _vec_env(config: TrainConfig, chain, n_envs: int, native: bool = False):
     """``n_envs`` copies of the wrapped env: the env id's native vector env (see
     `training.sb3_vec_env.native_vec_env`) when ``native`` and the chain allows it, else a
@@ -161,15 +186,16 @@ def recorded_env_kwargs(env, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
 def _spec(config: TrainConfig, chain, vecnormalize, timesteps: int):
     from controllers.policy import PolicySpec
 
-    base = make_env(config.env_id, config.env_kwargs, ())
+    nominal = nominal_env_kwargs(config.env_kwargs)
+    base = make_env(config.env_id, nominal, ())
     space = base.action_space
-    env_kwargs = recorded_env_kwargs(base, config.env_kwargs)
+    env_kwargs = recorded_env_kwargs(base, nominal)
     base.close()
     return PolicySpec(
         algo=config.algo,
         env_id=config.env_id,
         env_kwargs=env_kwargs,
-        wrappers=chain,
+        wrappers=policy_chain(chain),
         voltage_range=(float(space.low[0]), float(space.high[0])),
         vecnormalize_file=None if vecnormalize is None else "vecnormalize.pkl",
         timesteps=int(timesteps),
@@ -330,6 +356,7 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
     algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[config.algo]
     off_policy = config.algo != "ppo"
     zoo, chain = resolve(config)
+    config = with_yaml_env_kwargs(config, zoo)
     check_algo_kwargs(algo_cls, zoo)
     total = config.n_timesteps or zoo.n_timesteps
     out = config.out
@@ -340,7 +367,7 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
         raise UsageError(f"--resume: no checkpoint in {out / 'checkpoints'} (last.json is missing)")
 
     env = _vec_env(config, chain, zoo.n_envs, native=config.vec_env == "native")
-    eval_env = _vec_env(config, chain, 1)
+    eval_env = _vec_env(config, policy_chain(chain), 1)  # the env's own reward
     if zoo.normalize is not None:
         gamma = zoo.algo_kwargs.get("gamma", 0.99)
         if last is not None and last["vecnormalize"]:
@@ -484,13 +511,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
             vec_env=args.vec_env,
             command="sma-gym train " + shlex.join(sys.argv[2:]) if sys.argv[1:2] == ["train"] else "",
         )
-        resolve(config)
+        zoo, _ = resolve(config)
+        merged = with_yaml_env_kwargs(config, zoo)
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from exc
     import gymnasium as gym
 
     try:  # the env with the user's keywords: an unknown id, keyword or value is theirs to fix
-        make_env(config.env_id, config.env_kwargs, ()).close()
+        make_env(merged.env_id, merged.env_kwargs, ()).close()
     except (ValueError, TypeError, gym.error.Error) as exc:
         raise UsageError(f"--env {config.env_id} --env-kwargs {' '.join(args.env_kwargs)}: {exc}") from exc
     return config
