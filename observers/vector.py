@@ -60,10 +60,11 @@ PLANT_VOLTAGE, PLANT_ACTIVE = env_kernel.STEP_ARG.voltage, env_kernel.STEP_ARG.a
 PLANT_FLAGS, PLANT_OBS = env_kernel.STEP_ARG.step_flags, env_kernel.STEP_ARG.observations
 STEP_FLAG, PLANT_OBSERVATION = env_kernel.STEP_FLAG, env_kernel.PLANT_OBSERVATION  # their columns
 
-# From this many arms the plant and the filters run in two loops, not one: one loop with both bodies
-# runs ≈ 15 % slower per arm (at N = 16 to 4096), which outweighs the second call's dispatch (≈ 1 µs)
-# from a few arms on.
-SEPARATE_LOOPS_MIN_ARMS = 8
+# From this many arms the plant and the filters run in two parallel loops (one loop with both bodies
+# runs ≈ 15 % slower per arm there); below, one serial loop does both per arm, which beats starting
+# the thread pool twice a step (at N = 64: 292 k against 233 k env-steps/s; at N = 128 the two
+# parallel loops win, 373 k against 331 k).
+SEPARATE_LOOPS_MIN_ARMS = 2 * PARALLEL_MIN_ENVS
 
 ESTIMATED_INFO_KEYS = (
     *INFO_KEYS,
@@ -152,12 +153,6 @@ def filter_after_plant_batch(plant, state, constants, out, events):
         _filter_after_plant_one(i, plant, state, constants, out, events)
 
 
-def filter_after_plant_batch_serial(plant, state, constants, out, events):
-    """:func:`filter_after_plant_batch` on one core (small batches)."""
-    for i in range(plant[0].shape[0]):
-        _filter_after_plant_one(i, plant, state, constants, out, events)
-
-
 BATCH_TEMPLATES = {
     **SCALAR_TEMPLATES,
     "_step_one": (_step_one, {}),
@@ -166,7 +161,6 @@ BATCH_TEMPLATES = {
     "_plant_and_filter_one": (_plant_and_filter_one, {}),
     "_filter_after_plant_one": (_filter_after_plant_one, {}),
     "filter_after_plant_batch": (filter_after_plant_batch, {"parallel": True}),
-    "filter_after_plant_batch_serial": (filter_after_plant_batch_serial, {}),
     "plant_and_filter_batch": (plant_and_filter_batch, {}),
 }
 
@@ -201,9 +195,7 @@ class BatchedObserver:
         big = n >= PARALLEL_MIN_ENVS
         self._batch = functions.filter_step_batch if big else functions.filter_step_batch_serial
         self._one_loop = functions.plant_and_filter_batch
-        self._after_plant = (
-            functions.filter_after_plant_batch if big else functions.filter_after_plant_batch_serial
-        )
+        self._after_plant = functions.filter_after_plant_batch
         self._separate_loops = n >= SEPARATE_LOOPS_MIN_ARMS
         self.default_start = self.initial_state(None)
         self.reset(np.arange(n))
@@ -273,9 +265,9 @@ class BatchedObserver:
     def advance_with_plant(self, plant: tuple, plant_kernel: Callable[..., None]) -> None:
         """One step of every arm (``plant``: the arguments of ``env_kernel.step_batch``) and then of
         its filter on the arm's new measurement, for the arms the plant stepped. From
-        ``SEPARATE_LOOPS_MIN_ARMS`` filters on, ``plant_kernel(*plant)`` (``env_kernel.step_batch`` or
-        its serial twin) steps every arm first and a second loop every filter (the same arithmetic
-        per arm, so the same bits); below, one loop does both."""
+        ``SEPARATE_LOOPS_MIN_ARMS`` filters on, ``plant_kernel(*plant)`` (``env_kernel.step_batch``)
+        steps every arm first and a second parallel loop every filter (the same arithmetic per arm,
+        so the same bits); below, one serial loop does both."""
         if self._separate_loops:
             plant_kernel(*plant)
             self._after_plant(plant, self._state_arrays, self.kernel.constants, self._out, self.events)

@@ -235,7 +235,7 @@ def make_estimated_pair(n: int, mode: AutoresetMode, **kwargs):
     return make_pair(n, mode, "sma_gym:SMAArmEstimated-v0", **kwargs)
 
 
-@pytest.mark.parametrize("n", [3, 16, 70])  # one plant-and-filter loop; two serial loops; two parallel
+@pytest.mark.parametrize("n", [3, 70, 130])  # one plant-and-filter loop (serial); two parallel loops
 def test_estimated_equals_sync_vector_env_across_autoresets(n):
     from observers.vector import SMAArmEstimatedVectorEnv
 
