@@ -14,7 +14,7 @@ The ``disturbances`` keyword of `SMAArm-v0` is a list of dicts, each with a ``"k
   bias b = rate (min(t, end) − start) after start, held after end.
 
 Each sets a slot of the plant vector that the model reads (docs/model.md §2):
-``EXTERNAL_TORQUE`` τ_ext in ω̇, ``SUPPLY_FACTOR`` s in the Joule heating (s V)²/R,
+``EXTERNAL_TORQUE`` τ_ext in ω̇, ``SUPPLY_FACTOR`` s on the wire's voltage s V (`physics.advance`),
 ``SENSOR_BIAS`` b added to the measured angle. Times are rounded to the control grid (step k
 at t = k dt); τ_ext and s are held over the control period [k dt, (k + 1) dt), b is that of the
 measurement at the period's end. Several disturbances add up (torques and biases) or multiply

@@ -145,7 +145,7 @@ def jacobian(x, V, branch, memory, p, A, B):
     T_dot = heat_rate(temperature, V, p)
     sigma0_dot = elastic_stress_rate(omega, T_dot, p)
     dTdot_dT = heat_rate_dT(temperature, p)
-    dTdot_du = p[SLOT.SUPPLY_FACTOR] * p[SLOT.SUPPLY_FACTOR] * p[SLOT.INV_R] * p[SLOT.INV_HEAT_CAP]  # u = V²
+    dTdot_du = p[SLOT.INV_R] * p[SLOT.INV_HEAT_CAP]
     # slope and phase derivatives of the held branch
     xi_T = branch_slope(temperature, stress, T_dot, sigma0_dot, branch, memory, p)
     c = branch_stress_coefficient(branch, p)

@@ -45,7 +45,7 @@ PLANT_SLOTS = (
     ("AREA_R", "wire cross-section times pulley radius A r, m³", lambda q: q.cross_section * q.r),
     # disturbances (sma_gym.disturbances): nominal here, set per step by an env that has some
     ("EXTERNAL_TORQUE", "external torque on the joint, + lifts, N m", lambda q: 0.0),
-    ("SUPPLY_FACTOR", "supply factor: the wire sees this times the commanded V, –", lambda q: 1.0),
+    ("SUPPLY_FACTOR", "supply factor: the wire sees this times the commanded V (physics), –", lambda q: 1.0),
     ("SENSOR_BIAS", "bias added to the measured angle, rad", lambda q: 0.0),
 )
 SLOT = namedtuple("PlantSlots", [name for name, _, _ in PLANT_SLOTS])(*range(len(PLANT_SLOTS)))
@@ -59,9 +59,8 @@ def plant_vector(params) -> np.ndarray:
 
 # Heat balance -----------------------------------------------------------------------------------
 def joule_heating(V, p):
-    """Joule heating (s V)²/R (W) at the commanded V (V), s the supply factor (1 nominally)."""
-    V_wire = V * p[SLOT.SUPPLY_FACTOR]
-    return V_wire * V_wire * p[SLOT.INV_R]
+    """Joule heating V²/R (W) at the wire's voltage V (V)."""
+    return V * V * p[SLOT.INV_R]
 
 
 def convection_coefficient(T, p):

@@ -83,10 +83,12 @@ def rk4_step(x, memories, V, h, p):
 
 @_jit
 def advance(x, memories, V, n_sub, h, p):
-    """``n_sub`` RK4 steps of length h at constant voltage V; returns the mean ξ̇ (1/s)."""
+    """``n_sub`` RK4 steps of length h at the commanded voltage V held (the wire sees V times the
+    plant vector's SUPPLY_FACTOR, 1 unless a supply sag is on); returns the mean ξ̇ (1/s)."""
     xi_start = x[STATE.MARTENSITE]
+    V_wire = V * p[SLOT.SUPPLY_FACTOR]
     for _ in range(n_sub):
-        rk4_step(x, memories, V, h, p)
+        rk4_step(x, memories, V_wire, h, p)
     return (x[STATE.MARTENSITE] - xi_start) / (n_sub * h)
 
 

@@ -80,12 +80,10 @@ def _states():
     ]
 
 
-@pytest.mark.parametrize("supply_factor", [1.0, 0.8])
 @pytest.mark.parametrize("case", range(5))
-def test_jacobian_matches_finite_differences(case, supply_factor):
+def test_jacobian_matches_finite_differences(case):
     x, V, branch, memory = _states()[case]
-    plant = PLANT.copy()
-    plant[SLOT.SUPPLY_FACTOR] = supply_factor  # a sagging supply: the wire sees 0.8 V
+    plant = PLANT
     A, B = np.empty((N_STATE, N_STATE)), np.empty(N_STATE)
     model.jacobian(x, V, branch, memory, plant, A, B)
 
