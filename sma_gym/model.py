@@ -121,12 +121,15 @@ def rates(theta, omega, temperature, stress, V, branch, memory, p):
     """
     T_dot = heat_rate(temperature, V, p)
     sigma0_dot = elastic_stress_rate(omega, T_dot, p)
+    omega_dot = angular_acceleration(theta, omega, stress, p)
+    if branch == NO_BRANCH:  # no transformation: σ̇ = σ̇₀ and ξ̇ = 0, what the general form gives
+        return omega, omega_dot, T_dot, sigma0_dot, 0.0
     xi_T = branch_slope(temperature, stress, T_dot, sigma0_dot, branch, memory, p)
     xi_sigma = -xi_T / branch_stress_coefficient(branch, p)
     transformation = p[SLOT.TRANSFORMATION]
     sigma_dot = (sigma0_dot + transformation * xi_T * T_dot) / (1.0 - transformation * xi_sigma)
     xi_dot = xi_T * T_dot + xi_sigma * sigma_dot
-    return omega, angular_acceleration(theta, omega, stress, p), T_dot, sigma_dot, xi_dot
+    return omega, omega_dot, T_dot, sigma_dot, xi_dot
 
 
 @_jit_inline
@@ -194,10 +197,20 @@ def jacobian(x, V, branch, memory, p, A, B):
 
 
 @_jit_inline
+def clipped_phase_cos(phi):
+    """cos of φ clipped to [0, π]: 1 and −1 at the clip, which is what cos(0) and cos(π) round to."""
+    if phi <= 0.0:
+        return 1.0
+    if phi >= math.pi:
+        return -1.0
+    return math.cos(phi)
+
+
+@_jit_inline
 def rebase_memories(temperature, stress, xi, p):
     """(ξ_M, ξ_A) that put both cosine curves through the present point, φ clipped to [0, π]."""
-    den_a = 0.5 * (math.cos(clip_phase(phase_heating(temperature, stress, p))) + 1.0)
+    den_a = 0.5 * (clipped_phase_cos(phase_heating(temperature, stress, p)) + 1.0)
     xi_m = 1.0 if den_a < 1e-12 else min(xi / den_a, 1.0)
-    c = math.cos(clip_phase(phase_cooling(temperature, stress, p)))
+    c = clipped_phase_cos(phase_cooling(temperature, stress, p))
     xi_a = 0.0 if 1.0 - c < 1e-12 else min(max((2.0 * xi - (1.0 + c)) / (1.0 - c), 0.0), xi)
     return xi_m, xi_a
