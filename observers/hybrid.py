@@ -14,11 +14,13 @@ One control interval (:func:`hybrid_step`): ``n_substeps`` sub-steps, each the p
 estimate and held, ξ clipped with σ moved by Ω Δξ, both memories re-based) on the mean, and
 P ← F P Fᵀ + Q_sub with F = I + hA + h²A²/2, A from :func:`sma_gym.model.jacobian` at the
 sub-step's start (the κ and λ columns from its ∂/∂V², the rates being affine in the heat flow),
-its T column a central divided difference over T̂ ± ``temperature_step`` σ_T on the branch the state
-moves along (:func:`moving_branch`: the analytic slope is zero outside the band), and Q_T and the
-heating noise entering along ∂rates/∂V² (:func:`heat_flow_direction`: σ and ξ move with T).
-Then the measurement update (:func:`observers.core.correct`: H = [1, 0, …], Joseph form, gated
-as in the EKF family), ξ clipped to [0, 1], T kept near the major hysteresis loop
+its T, σ and ξ columns central divided differences over x̂ ± ``temperature_step`` standard
+deviations on the branch the state moves along (:func:`moving_branch`: the analytic slope is zero
+outside the band), the memories re-based at each perturbed point (:func:`transformation_columns`),
+and Q_T and the heating noise entering along ∂rates/∂V² (:func:`heat_flow_direction`: σ and ξ
+move with T). Then the measurement update (:func:`observers.core.correct`: H = [1, 0, …], Joseph
+form, gated as in the EKF family), ξ moved along P into the range the point allows
+(:func:`martensite_range`, :func:`project_martensite`), T kept near the major hysteresis loop
 (:func:`inside_major_loop`), κ and λ clipped to [``FACTOR_MIN``, ``FACTOR_MAX``], and the
 memories re-based at the corrected point, as the plant re-bases them after each step.
 
@@ -46,6 +48,8 @@ from sma_gym.model import (
     heat_rate,
     heating_moves,
     jacobian,
+    phase_cooling,
+    phase_heating,
     rates,
     rebase_memories,
     select_branch,
@@ -58,7 +62,7 @@ THETA, OMEGA, TEMPERATURE, STRESS, MARTENSITE, HEAT_GAIN, LOSS_GAIN = range(N_ST
 N_PLANT_STATES = 5  # θ, ω, T, σ, ξ: the plant's own
 FACTOR_MIN, FACTOR_MAX = 0.7, 1.4  # bounds of κ and λ
 ENVELOPE_TOL = 0.05  # only where the band is steep: near ξ = 0 or 1 the loop is flat in ξ
-ENVELOPE_MARGIN = 2.0  # °C: how far T̂ may stand outside the major loop (ξ̂ and σ̂ have errors too)
+ENVELOPE_MARGIN = 0.0  # °C: how far T̂ may stand outside the major loop (none: no state of the plant is there)
 
 # memory layout
 MEMORY_XI_M, MEMORY_XI_A, MEMORY_D, MEMORY_REJECTED = 0, 1, 2, 3
@@ -67,8 +71,8 @@ N_MEMORY = 4
 # the three arrays of `constants`
 SETTINGS, COUNTS, MODEL = 0, 1, 2
 # settings: scalars, then three blocks of N_STATES (Q per sub-step, P0 diagonal, x0)
-SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE, SET_DD_STEP = 0, 1, 2, 3, 4, 5
-SET_BLOCKS = 6
+SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE, SET_DD_STEP, SET_CURVATURE = 0, 1, 2, 3, 4, 5, 6
+SET_BLOCKS = 7
 COUNT_SUBSTEPS, COUNT_MAX_REJECTIONS = 0, 1
 N_COUNTS = 2
 
@@ -95,12 +99,14 @@ def make_constants(
     v_max: float,
     heating_noise: float = 0.0,
     temperature_step: float = 0.0,
+    curvature_gain: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(settings, counts, model)`` of :func:`hybrid_step`; ``q_interval``, ``p0_diag``, ``x0``
     scaled (N_STATES,). The per-interval Q is spread evenly over the sub-steps; ``heating_noise``
     is the relative standard deviation of the Joule heating rate, white per sub-step;
-    ``temperature_step`` the divided-difference step of the T column of A in standard deviations
-    of T̂ (0: the analytic column, :func:`system_matrix`)."""
+    ``temperature_step`` the divided-difference step of the T, σ and ξ columns of A in standard
+    deviations of each (0: the analytic Jacobian on held memories, :func:`system_matrix`);
+    ``curvature_gain`` the factor on their second-order term (:func:`curvature_noise`, 0: none)."""
     settings = np.zeros(SET_BLOCKS + 3 * N_STATES)
     settings[SET_H] = dt / n_substeps
     settings[SET_R] = R
@@ -108,6 +114,7 @@ def make_constants(
     settings[SET_VMAX] = v_max
     settings[SET_HEAT_NOISE] = heating_noise
     settings[SET_DD_STEP] = temperature_step
+    settings[SET_CURVATURE] = curvature_gain
     blocks = (np.asarray(q_interval, np.float64) / n_substeps, p0_diag, x0)
     for k, block in enumerate(blocks):
         settings[SET_BLOCKS + k * N_STATES : SET_BLOCKS + (k + 1) * N_STATES] = block
@@ -142,23 +149,78 @@ def moving_branch(plant_x, V, memories, pw):
 
 
 @_jit
-def system_matrix(plant_x, V, branch, memory, p, pw, A5, B5, A, temperature_step=0.0, dd_branch=NO_BRANCH,
-                  dd_memory=0.0):  # fmt: skip
+def transformation_columns(plant_x, V, branch, steps, pw, A5, curvature):
+    """Columns T, σ, ξ of A5 (SI) as central divided differences of :func:`sma_gym.model.rates`
+    over x ± ``steps`` (°C, Pa, –; ξ± clipped to [0, 1]) on ``branch`` (:func:`moving_branch`),
+    the memories re-based at each perturbed point (:func:`sma_gym.model.rebase_memories`), as the
+    plant re-bases them after every step: a statistical linearisation that sees the band from a
+    step away where the analytic slope is zero, and that carries how a perturbed point follows its
+    own minor loop (on a held memory ∂ξ̇/∂ξ would be zero). A column whose step is 0 is left.
+    Row j of ``curvature`` (5 × 5) gets the second difference f(x + δ_j) + f(x − δ_j) − 2 f(x) of
+    the rates along state j (0 where a clip made the steps unequal), for :func:`curvature_noise`."""
+    k = 0 if branch == HEATING else 1
+    memory = rebase_memories(plant_x[TEMPERATURE], plant_x[STRESS], plant_x[MARTENSITE], pw)[k]
+    theta, omega, temperature, stress = plant_x[THETA], plant_x[OMEGA], plant_x[TEMPERATURE], plant_x[STRESS]
+    centre = rates(theta, omega, temperature, stress, V, branch, memory, pw)
+    up = np.empty(N_PLANT_STATES)
+    down = np.empty(N_PLANT_STATES)
+    point = np.empty(N_PLANT_STATES)
+    for col in (TEMPERATURE, STRESS, MARTENSITE):
+        for i in range(N_PLANT_STATES):
+            curvature[col, i] = 0.0
+        if steps[col] <= 0.0:
+            continue
+        lo = plant_x[col] - steps[col]
+        hi = plant_x[col] + steps[col]
+        if col == MARTENSITE:
+            lo, hi = max(lo, 0.0), min(hi, 1.0)
+        if not hi > lo:
+            continue
+        for value, out in ((hi, up), (lo, down)):
+            for i in range(N_PLANT_STATES):
+                point[i] = plant_x[i]
+            point[col] = value
+            memory = rebase_memories(point[TEMPERATURE], point[STRESS], point[MARTENSITE], pw)[k]
+            r = rates(point[THETA], point[OMEGA], point[TEMPERATURE], point[STRESS], V, branch, memory, pw)
+            for i in range(N_PLANT_STATES):
+                out[i] = r[i]
+        symmetric = hi - plant_x[col] == plant_x[col] - lo
+        for i in range(N_PLANT_STATES):
+            A5[i, col] = (up[i] - down[i]) / (hi - lo)
+            if symmetric:
+                curvature[col, i] = up[i] + down[i] - 2.0 * centre[i]
+
+
+@_jit
+def curvature_noise(P, curvature, h, gain):
+    """P += Σ_j c_j c_jᵀ over the rows j of ``curvature`` (SI rates), c_j = gain h curvature_j in
+    scaled units: the second-order term of a divided-difference filter (Nørgaard, Poulsen and Ravn,
+    *New developments in state estimation for nonlinear systems*), the variance of what the secant
+    of :func:`transformation_columns` leaves out, largest at a band edge; ``gain`` includes its
+    √(s² − 1)/(2 s²) for a step of s standard deviations."""
+    c = np.empty(N_PLANT_STATES)
+    for j in (TEMPERATURE, STRESS, MARTENSITE):
+        for i in range(N_PLANT_STATES):
+            c[i] = gain * h * curvature[j, i] / (SIGMA_SCALE if i == STRESS else 1.0)
+        for a in range(N_PLANT_STATES):
+            for b in range(N_PLANT_STATES):
+                P[a, b] += c[a] * c[b]
+
+
+@_jit
+def system_matrix(plant_x, V, branch, memory, p, pw, A5, B5, A, steps=None, dd_branch=NO_BRANCH,
+                  curvature=None):  # fmt: skip
     """A = ∂ẋ/∂x (N_STATES², scaled units) at the SI plant state ``plant_x`` (5,) on the held
     branch, ``pw`` the thermal model: the plant block from :func:`sma_gym.model.jacobian`, the κ
     and λ columns from its ∂/∂V² (the rates depend on the heat flow q = κV²/R − λ loss only).
-    With ``temperature_step`` δ > 0 (°C) the T column is the central divided difference over T ± δ
-    of the rates on ``dd_branch`` with ``dd_memory`` (:func:`moving_branch`) instead: a statistical
-    linearisation that, outside the band or across its edge, where the analytic slope is zero,
-    still carries the transformation a T error of δ would start."""
+    With ``steps`` (5,: °C, Pa, – for T, σ, ξ) the T, σ and ξ columns are the divided differences
+    of :func:`transformation_columns` on ``dd_branch`` instead, their second differences into
+    ``curvature`` (5 × 5)."""
     jacobian(plant_x, V, branch, memory, pw, A5, B5)
-    if temperature_step > 0.0:
-        theta, omega = plant_x[THETA], plant_x[OMEGA]
-        temperature, stress = plant_x[TEMPERATURE], plant_x[STRESS]
-        up = rates(theta, omega, temperature + temperature_step, stress, V, dd_branch, dd_memory, pw)
-        down = rates(theta, omega, temperature - temperature_step, stress, V, dd_branch, dd_memory, pw)
-        for i in range(N_PLANT_STATES):
-            A5[i, TEMPERATURE] = (up[i] - down[i]) / (2.0 * temperature_step)
+    if steps is not None:
+        if curvature is None:
+            curvature = np.empty((N_PLANT_STATES, N_PLANT_STATES))
+        transformation_columns(plant_x, V, dd_branch, steps, pw, A5, curvature)
     for i in range(N_STATES):
         for j in range(N_STATES):
             A[i, j] = 0.0
@@ -249,6 +311,12 @@ def predict(x, P, memory, V, settings, counts, p):
     heat_direction = np.empty(N_STATES)
     xi_start = x[MARTENSITE]
     n_sub = counts[COUNT_SUBSTEPS]
+    dd_scale = settings[SET_DD_STEP]
+    steps = np.zeros(N_PLANT_STATES)
+    curvature = np.zeros((N_PLANT_STATES, N_PLANT_STATES))
+    gain = 0.0
+    if dd_scale > 1.0:
+        gain = settings[SET_CURVATURE] * math.sqrt(dd_scale * dd_scale - 1.0) / (2.0 * dd_scale * dd_scale)
     # white noise on the Joule heating, relative: its share of the T variance per sub-step
     heating_step = settings[SET_HEAT_NOISE] * h * V * V * p[SLOT.INV_R] * p[SLOT.INV_HEAT_CAP]
     q_heating = heating_step * heating_step
@@ -260,9 +328,14 @@ def predict(x, P, memory, V, settings, counts, p):
             plant_x[OMEGA], plant_x[TEMPERATURE], plant_x[STRESS], plant_x[MARTENSITE], V, pw
         )
         held = memories[0] if branch == HEATING else memories[1]
-        dd_step = settings[SET_DD_STEP] * math.sqrt(max(P[TEMPERATURE, TEMPERATURE], 0.0))
-        dd_branch, dd_memory = moving_branch(plant_x, V, memories, pw)
-        system_matrix(plant_x, V, branch, held, p, pw, A5, B5, A, dd_step, dd_branch, dd_memory)
+        if dd_scale > 0.0:  # steps of dd_scale standard deviations of T̂, σ̂ (Pa) and ξ̂
+            for i in (TEMPERATURE, STRESS, MARTENSITE):
+                steps[i] = dd_scale * math.sqrt(max(P[i, i], 0.0))
+            steps[STRESS] *= SIGMA_SCALE
+            dd_branch = moving_branch(plant_x, V, memories, pw)[0]
+            system_matrix(plant_x, V, branch, held, p, pw, A5, B5, A, steps, dd_branch, curvature)
+        else:
+            system_matrix(plant_x, V, branch, held, p, pw, A5, B5, A)
         heat_flow_direction(B5, heat_direction)
         rk4_step(plant_x, memories, V, h, pw)
         for i in range(N_PLANT_STATES):
@@ -271,6 +344,8 @@ def predict(x, P, memory, V, settings, counts, p):
         propagate_covariance(
             P, A, h, q_sub, p[SLOT.TRANSFORMATION] / SIGMA_SCALE, q_heating, heat_direction
         )
+        if gain > 0.0 and dd_scale > 0.0:
+            curvature_noise(P, curvature, h, gain)
     memory[MEMORY_XI_M], memory[MEMORY_XI_A] = memories[0], memories[1]
     memory[MEMORY_D] = (x[MARTENSITE] - xi_start) / (n_sub * h)
     return math.isfinite(memory[MEMORY_D]) and math.isfinite(x[TEMPERATURE])
@@ -292,13 +367,49 @@ def inside_major_loop(temperature, stress, xi, p):
 
 
 @_jit
-def settle(x, memory, p):
-    """ξ into [0, 1], T into the major loop, κ and λ into [FACTOR_MIN, FACTOR_MAX], memories
-    re-based at the point."""
+def martensite_range(temperature, stress, p):
+    """(ξ_min, ξ_max) that a point (T °C, σ Pa) allows: [0, 1], but ξ = 0 past the end of the heating
+    band (φ_A ≥ π: every path there heats through the band, which ends in austenite) and ξ = 1
+    below the end of the cooling band (φ_M ≤ 0, all martensite)."""
+    xi_max = 0.0 if phase_heating(temperature, stress, p) >= math.pi else 1.0
+    xi_min = 1.0 if phase_cooling(temperature, stress, p) <= 0.0 else 0.0
+    return xi_min, xi_max
+
+
+@_jit
+def project_into(x, P, i, low, high):
+    """Move the mean along P's column i so that x_i lies in [low, high]: the violated bound as a
+    noise-free measurement of state i, the other states moving by their correlations (the
+    estimate projection of a constrained Kalman filter); P is kept. Returns whether it moved."""
+    bound = min(max(x[i], low), high)
+    if bound == x[i]:
+        return False
+    if P[i, i] > 0.0:
+        gain = (bound - x[i]) / P[i, i]
+        for k in range(x.shape[0]):
+            x[k] += P[k, i] * gain
+    x[i] = bound
+    return True
+
+
+@_jit
+def project_martensite(x, P, p):
+    """:func:`project_into` for ξ̂ and :func:`martensite_range`: past the end of the heating band a
+    leftover ξ̂ is moved to 0, T̂ and σ̂ with it. Returns whether it moved."""
+    xi_min, xi_max = martensite_range(x[TEMPERATURE], x[STRESS] * SIGMA_SCALE, p)
+    return project_into(x, P, MARTENSITE, xi_min, xi_max)
+
+
+@_jit
+def settle(x, P, memory, p):
+    """ξ into :func:`martensite_range` (:func:`project_martensite`), T into the major loop, κ and λ
+    into [FACTOR_MIN, FACTOR_MAX], memories re-based at the point."""
+    project_martensite(x, P, p)
     x[MARTENSITE] = min(max(x[MARTENSITE], 0.0), 1.0)
     x[TEMPERATURE] = inside_major_loop(x[TEMPERATURE], x[STRESS] * SIGMA_SCALE, x[MARTENSITE], p)
     for i in (HEAT_GAIN, LOSS_GAIN):
-        x[i] = min(max(x[i], FACTOR_MIN), FACTOR_MAX)
+        project_into(x, P, i, FACTOR_MIN, FACTOR_MAX)
+    x[MARTENSITE] = min(max(x[MARTENSITE], 0.0), 1.0)
     memory[MEMORY_XI_M], memory[MEMORY_XI_A] = rebase_memories(
         x[TEMPERATURE], x[STRESS] * SIGMA_SCALE, x[MARTENSITE], p
     )
@@ -319,7 +430,7 @@ def reinitialise(x, P, memory, y, settings, keep, p):
         for j in range(N_STATES):
             P[i, j] = 0.0
         P[i, i] = settings[p0 + i]
-    settle(x, memory, p)
+    settle(x, P, memory, p)
     memory[MEMORY_D] = 0.0
     memory[MEMORY_REJECTED] = 0.0
 
@@ -345,14 +456,14 @@ def hybrid_step(x, P, memory, y, V, constants):
         if memory[MEMORY_REJECTED] >= counts[COUNT_MAX_REJECTIONS]:
             reinitialise(x, P, memory, y, settings, True, p)
             return EVENT_REINIT
-        settle(x, memory, p)
+        settle(x, P, memory, p)
         return EVENT_GATED
     memory[MEMORY_REJECTED] = 0.0
     correct(x, P, e, R)
     if not _all_finite(x, P):
         reinitialise(x, P, memory, y, settings, False, p)
         return EVENT_REINIT
-    settle(x, memory, p)
+    settle(x, P, memory, p)
     return EVENT_NONE
 
 

@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from observers import hybrid
-from observers.estimators import Estimator, KalmanTuning
+from observers.estimators import Estimator, KalmanTuning, _positive
 from observers.kernel import FilterKernel, FilterState
 from sma_gym.model import rebase_memories
 
@@ -36,22 +36,34 @@ class HybridTuning(KalmanTuning):
     unmodelled heat flow, entering T, σ and ξ as the rates move them, Q_ξ an unmodelled
     transformation, entering σ as Ω δξ), ``R`` (rad²), ``P0`` (7; P0_T = 4 °C² covers a start
     3 °C off at 1.5 σ; κ and λ start at 1 ± 0.2), ``heating_noise`` (the relative standard
-    deviation of the Joule heating rate, white per sub-step, entering like Q_T: 1.5 lets T̂ move
-    by ≈ 2.8 °C/√s at 5 V, 0.1 °C/√s at 1 V), ``temperature_step`` (the divided-difference step
-    of the T column of the system matrix, in standard deviations of T̂; 0: the analytic slope,
-    zero across a band edge), ``n_substeps`` (RK4 sub-steps per interval, default ⌈dt / 1 ms⌉,
-    the plant's own step), ``gate`` and ``max_rejections`` as in :class:`~observers.KalmanTuning`.
+    deviation of the Joule heating rate, white per sub-step, entering like Q_T: 0.2 lets T̂ move
+    by ≈ 0.37 °C/√s at 5 V, 0.015 °C/√s at 1 V), ``temperature_step`` (the divided-difference step
+    of the T, σ and ξ columns of the system matrix, in standard deviations of each, the memories
+    re-based at each point; 0: the analytic Jacobian on held memories, zero across a band edge),
+    ``curvature_noise`` (the factor on the second-order divided-difference term, the variance of
+    what those secants leave out, largest at a band edge: 10 keeps T̂'s deviation from collapsing
+    where the wire sits just outside a band; 0: none), ``n_substeps`` (RK4 sub-steps per interval,
+    default ⌈dt / 1 ms⌉, the plant's own step), ``gate`` and ``max_rejections`` as in
+    :class:`~observers.KalmanTuning`.
 
     Both thermal factors are estimated: κ is read during the 5 V pulses (the heat flow is then
-    mostly Joule heating), λ during the holds (docs/observers.md, "The hybrid EKF")."""
+    mostly Joule heating), λ during the holds. Q_σ = 1e8 Pa² and Q_ξ = 1e-11 are small so that
+    the Θ Ṫ drift of a wrong T̂ outside the bands stays visible (docs/observers.md, "The hybrid
+    EKF")."""
 
-    Q: Sequence[float] = (1e-10, 1e-4, 1e-4, 1e10, 1e-9, 1e-6, 1e-5)
+    Q: Sequence[float] = (1e-10, 1e-4, 1e-4, 1e8, 1e-11, 1e-6, 1e-5)
     R: float = 1e-6
-    P0: Sequence[float] = (1e-4, 1e-4, 4.0, 1e14, 1e-4, 0.04, 0.04)
-    heating_noise: float = 1.5
+    P0: Sequence[float] = (1e-4, 1e-4, 4.0, 1e14, 1e-8, 0.04, 0.04)
+    heating_noise: float = 0.2
     temperature_step: float = 1.4
+    curvature_noise: float = 10.0
 
     N_STATES: ClassVar[int] = hybrid.N_STATES
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("heating_noise", "temperature_step", "curvature_noise"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name), allow_zero=True))
 
 
 HYBRID_FIELDS = ("martensite", "xi_M", "xi_A", "heat_gain", "loss_gain")
@@ -103,6 +115,7 @@ class HybridEKF(Estimator):
             self.params.V_max,
             t.heating_noise,
             t.temperature_step,
+            t.curvature_noise,
         )
         return FilterKernel(
             hybrid.hybrid_step, hybrid.hybrid_estimate, constants, hybrid.N_STATES, hybrid.N_MEMORY, scale
