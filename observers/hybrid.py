@@ -19,13 +19,16 @@ deviations on the branch the state moves along (:func:`moving_branch`: the analy
 outside the band), the memories re-based at each perturbed point (:func:`transformation_columns`),
 and Q_T and the heating noise entering along ∂rates/∂V² (:func:`heat_flow_direction`: σ and ξ
 move with T). Then the measurement update (:func:`observers.core.correct`: H = [1, 0, …], Joseph
-form, gated as in the EKF family), ξ moved along P into the range the point allows
-(:func:`martensite_range`, :func:`project_martensite`), T kept near the major hysteresis loop
-(:func:`inside_major_loop`), κ and λ clipped to [``FACTOR_MIN``, ``FACTOR_MAX``], and the
-memories re-based at the corrected point, as the plant re-bases them after each step.
+form, gated as in the EKF family; at a band edge with no transformation seen, :func:`at_band_edge`,
+P_TT kept at no less than ``edge_floor`` × its value on arrival, :func:`hold_edge_variance`), ξ moved
+along P into the range the point allows (:func:`martensite_range`, :func:`project_martensite`), T
+kept near the major hysteresis loop (:func:`inside_major_loop`), κ and λ clipped to [``FACTOR_MIN``,
+``FACTOR_MAX``], and the memories re-based at the corrected point, as the plant re-bases them after
+each step.
 
-``memory`` (``N_MEMORY``,): ``[ξ_M, ξ_A, d̂ (1/s), consecutive gated innovations]``; d̂ is the
-predicted mean ξ̇ over the last interval (the plant's ``info["martensite_rate"]``).
+``memory`` (``N_MEMORY``,): ``[ξ_M, ξ_A, d̂ (1/s), consecutive gated innovations, P_TT on arriving at
+a band edge (°C², 0 away from one)]``; d̂ is the predicted mean ξ̇ over the last interval (the plant's
+``info["martensite_rate"]``).
 """
 
 from __future__ import annotations
@@ -62,17 +65,18 @@ THETA, OMEGA, TEMPERATURE, STRESS, MARTENSITE, HEAT_GAIN, LOSS_GAIN = range(N_ST
 N_PLANT_STATES = 5  # θ, ω, T, σ, ξ: the plant's own
 FACTOR_MIN, FACTOR_MAX = 0.7, 1.4  # bounds of κ and λ
 ENVELOPE_TOL = 0.05  # only where the band is steep: near ξ = 0 or 1 the loop is flat in ξ
+EDGE_XI_TOL = 0.005  # ξ within this of the end a band starts from: no transformation seen yet
 ENVELOPE_MARGIN = 0.0  # °C: how far T̂ may stand outside the major loop (none: no state of the plant is there)
 
 # memory layout
-MEMORY_XI_M, MEMORY_XI_A, MEMORY_D, MEMORY_REJECTED = 0, 1, 2, 3
-N_MEMORY = 4
+MEMORY_XI_M, MEMORY_XI_A, MEMORY_D, MEMORY_REJECTED, MEMORY_EDGE = 0, 1, 2, 3, 4
+N_MEMORY = 5
 
 # the three arrays of `constants`
 SETTINGS, COUNTS, MODEL = 0, 1, 2
 # settings: scalars, then three blocks of N_STATES (Q per sub-step, P0 diagonal, x0)
-SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE, SET_DD_STEP, SET_CURVATURE = 0, 1, 2, 3, 4, 5, 6
-SET_BLOCKS = 7
+SET_H, SET_R, SET_GATE, SET_VMAX, SET_HEAT_NOISE, SET_DD_STEP, SET_CURVATURE, SET_EDGE = range(8)
+SET_BLOCKS = 8
 COUNT_SUBSTEPS, COUNT_MAX_REJECTIONS = 0, 1
 N_COUNTS = 2
 
@@ -100,13 +104,16 @@ def make_constants(
     heating_noise: float = 0.0,
     temperature_step: float = 0.0,
     curvature_gain: float = 0.0,
+    edge_floor: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(settings, counts, model)`` of :func:`hybrid_step`; ``q_interval``, ``p0_diag``, ``x0``
     scaled (N_STATES,). The per-interval Q is spread evenly over the sub-steps; ``heating_noise``
     is the relative standard deviation of the Joule heating rate, white per sub-step;
     ``temperature_step`` the divided-difference step of the T, σ and ξ columns of A in standard
     deviations of each (0: the analytic Jacobian on held memories, :func:`system_matrix`);
-    ``curvature_gain`` the factor on their second-order term (:func:`curvature_noise`, 0: none)."""
+    ``curvature_gain`` the factor on their second-order term (:func:`curvature_noise`, 0: none);
+    ``edge_floor`` the share of its arrival value that P_TT keeps at a band edge
+    (:func:`hold_edge_variance`, 0: off)."""
     settings = np.zeros(SET_BLOCKS + 3 * N_STATES)
     settings[SET_H] = dt / n_substeps
     settings[SET_R] = R
@@ -115,6 +122,7 @@ def make_constants(
     settings[SET_HEAT_NOISE] = heating_noise
     settings[SET_DD_STEP] = temperature_step
     settings[SET_CURVATURE] = curvature_gain
+    settings[SET_EDGE] = edge_floor
     blocks = (np.asarray(q_interval, np.float64) / n_substeps, p0_diag, x0)
     for k, block in enumerate(blocks):
         settings[SET_BLOCKS + k * N_STATES : SET_BLOCKS + (k + 1) * N_STATES] = block
@@ -295,6 +303,46 @@ def heat_flow_direction(B5, out):
 
 
 @_jit
+def at_band_edge(temperature, stress, xi, step, p):
+    """Whether the point (T °C, σ Pa, ξ) stands at the start of a band with no transformation
+    seen: ξ within ``EDGE_XI_TOL`` of 1 and the heating band's start A_s + σ/C_A between T − ``step``
+    and T + ``step`` (°C), or ξ within it of 0 and the cooling band's start M_s + σ/C_M there."""
+    if not step > 0.0:
+        return False
+    if xi >= 1.0 - EDGE_XI_TOL and phase_heating(temperature - step, stress, p) <= 0.0 < phase_heating(
+        temperature + step, stress, p
+    ):
+        return True
+    return xi <= EDGE_XI_TOL and phase_cooling(temperature - step, stress, p) < math.pi <= phase_cooling(
+        temperature + step, stress, p
+    )
+
+
+@_jit
+def note_band_edge(x, P, memory, settings, p):
+    """``memory[MEMORY_EDGE]``: P_TT (°C²) when the estimate arrived at a band edge
+    (:func:`at_band_edge`, step ``temperature_step`` deviations of T̂), kept while it stays
+    there, 0 elsewhere."""
+    step = settings[SET_DD_STEP] * math.sqrt(max(P[TEMPERATURE, TEMPERATURE], 0.0))
+    if settings[SET_EDGE] <= 0.0 or not at_band_edge(
+        x[TEMPERATURE], x[STRESS] * SIGMA_SCALE, x[MARTENSITE], step, p
+    ):
+        memory[MEMORY_EDGE] = 0.0
+    elif memory[MEMORY_EDGE] <= 0.0:
+        memory[MEMORY_EDGE] = P[TEMPERATURE, TEMPERATURE]
+
+
+@_jit
+def hold_edge_variance(P, memory, settings):
+    """P_TT kept ≥ ``edge_floor`` × the variance it had on arriving at the band edge: below an
+    edge the angle says only that T is not past it, a one-sided fact that the Gaussian update
+    would read, step after step, as a measurement of T at the edge."""
+    floor = settings[SET_EDGE] * memory[MEMORY_EDGE]
+    if floor > P[TEMPERATURE, TEMPERATURE]:
+        P[TEMPERATURE, TEMPERATURE] = floor
+
+
+@_jit
 def predict(x, P, memory, V, settings, counts, p):
     """Time update over one control interval at voltage V, in place; returns False if the
     prediction stopped being finite."""
@@ -302,6 +350,7 @@ def predict(x, P, memory, V, settings, counts, p):
     q_sub = settings[SET_BLOCKS : SET_BLOCKS + N_STATES]
     pw = np.empty(p.shape[0])
     thermal_model(p, x[HEAT_GAIN], x[LOSS_GAIN], pw)
+    note_band_edge(x, P, memory, settings, p)
     plant_x = np.empty(N_PLANT_STATES)
     memories = np.empty(2)
     memories[0], memories[1] = memory[MEMORY_XI_M], memory[MEMORY_XI_A]
@@ -433,6 +482,7 @@ def reinitialise(x, P, memory, y, settings, keep, p):
     settle(x, P, memory, p)
     memory[MEMORY_D] = 0.0
     memory[MEMORY_REJECTED] = 0.0
+    memory[MEMORY_EDGE] = 0.0
 
 
 @_jit
@@ -460,6 +510,7 @@ def hybrid_step(x, P, memory, y, V, constants):
         return EVENT_GATED
     memory[MEMORY_REJECTED] = 0.0
     correct(x, P, e, R)
+    hold_edge_variance(P, memory, settings)
     if not _all_finite(x, P):
         reinitialise(x, P, memory, y, settings, False, p)
         return EVENT_REINIT

@@ -42,7 +42,10 @@ class HybridTuning(KalmanTuning):
     re-based at each point; 0: the analytic Jacobian on held memories, zero across a band edge),
     ``curvature_noise`` (the factor on the second-order divided-difference term, the variance of
     what those secants leave out, largest at a band edge: 10 keeps T̂'s deviation from collapsing
-    where the wire sits just outside a band; 0: none), ``n_substeps`` (RK4 sub-steps per interval,
+    where the wire sits just outside a band; 0: none), ``edge_floor`` (while T̂ stands at the start of a
+    band and no transformation is seen, :func:`observers.hybrid.at_band_edge`, P_TT is kept at no
+    less than this times its value on arriving there: the one-sided fact "T is not past the edge"
+    removes no variance; 0: off), ``n_substeps`` (RK4 sub-steps per interval,
     default ⌈dt / 1 ms⌉, the plant's own step), ``gate`` and ``max_rejections`` as in
     :class:`~observers.KalmanTuning`.
 
@@ -57,12 +60,13 @@ class HybridTuning(KalmanTuning):
     heating_noise: float = 0.2
     temperature_step: float = 1.4
     curvature_noise: float = 10.0
+    edge_floor: float = 1.0
 
     N_STATES: ClassVar[int] = hybrid.N_STATES
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("heating_noise", "temperature_step", "curvature_noise"):
+        for name in ("heating_noise", "temperature_step", "curvature_noise", "edge_floor"):
             object.__setattr__(self, name, _positive(name, getattr(self, name), allow_zero=True))
 
 
@@ -116,6 +120,7 @@ class HybridEKF(Estimator):
             t.heating_noise,
             t.temperature_step,
             t.curvature_noise,
+            t.edge_floor,
         )
         return FilterKernel(
             hybrid.hybrid_step, hybrid.hybrid_estimate, constants, hybrid.N_STATES, hybrid.N_MEMORY, scale

@@ -83,11 +83,13 @@ def test_deterministic_bit_for_bit(nominal_run):
 
 def test_reported_deviations_cover_the_error(nominal_run):
     """θ, T and σ inside ±2σ on ≥ 95 % of the steps (0.98–1.00); with no process noise on T, the
-    heating, κ and λ and no curvature term the T deviation collapses and covers 16 % of them."""
+    heating, κ and λ, no curvature term and no edge floor the T deviation collapses and covers 16 % of
+    them."""
     out = run_estimator(NAME, nominal_run, offset=INITIAL_OFFSET)
     covered = coverage(out, nominal_run)
     assert covered["cover_T"] >= 0.95 and covered["cover_theta"] >= 0.95 and covered["cover_sigma"] >= 0.95
-    noiseless = {"Q": (1e-10, 1e-4, 0.0, 1e8, 1e-11, 0.0, 0.0), "heating_noise": 0.0, "curvature_noise": 0.0}
+    noiseless = {"Q": (1e-10, 1e-4, 0.0, 1e8, 1e-11, 0.0, 0.0), "heating_noise": 0.0, "curvature_noise": 0.0,
+                 "edge_floor": 0.0}  # fmt: skip
     noiseless_run = run_estimator(NAME, nominal_run, offset=INITIAL_OFFSET, **noiseless)
     assert coverage(noiseless_run, nominal_run)["cover_T"] < 0.5
 
@@ -281,6 +283,42 @@ def test_martensite_is_projected_into_the_range_the_point_allows():
     assert not hybrid.project_martensite(inside, P, p) and np.array_equal(inside, unchanged)
 
 
+def test_band_edge_is_where_one_side_transforms_and_none_is_seen():
+    """At the start of the heating band (ξ = 1) or of the cooling band (ξ = 0), T ± step on either
+    side of it: an edge; a step that does not reach it, or a ξ that already left its end, is not."""
+    p = SMAArmParams().plant_vector()
+    slots = sma_gym.model_terms.SLOT
+    sigma = 100e6
+    heating_start = p[slots.AS0] + sigma / p[slots.C_A]
+    cooling_start = p[slots.MF] + sigma / p[slots.C_M] + np.pi / p[slots.A_M]
+    for start, xi in ((heating_start, 1.0), (cooling_start, 0.0)):
+        for side in (-0.5, 0.5):
+            assert hybrid.at_band_edge(start + side, sigma, xi, 1.0, p)
+        assert not hybrid.at_band_edge(start - 1.5, sigma, xi, 1.0, p)
+        assert not hybrid.at_band_edge(start + 1.5, sigma, xi, 1.0, p)
+        assert not hybrid.at_band_edge(start - 0.5, sigma, xi, 0.0, p)
+        assert not hybrid.at_band_edge(start - 0.5, sigma, abs(xi - 0.02), 1.0, p)  # transforming
+    assert not hybrid.at_band_edge(heating_start - 0.5, sigma, 0.0, 1.0, p)  # austenite: no heating edge
+
+
+def test_temperature_deviation_is_kept_below_a_band_the_wire_does_not_reach():
+    """r_e × 1.2 on the paper's profile: less heat than modelled holds the wire ≈ 3–5 °C below its
+    band, where the angle only says T is not past it. T̂ (started 3 °C high) waits at the edge; its
+    deviation keeps its arrival value (≈ 2.1 °C) and covers the error on 99.9 % of the steps after
+    3 s; with ``edge_floor=0`` the Gaussian update reads the edge as a measurement of T: 0.06 °C, none."""
+    nominal = SMAArmParams()
+    trajectory = simulate_plant(nominal.replace(r_e=nominal.r_e * 1.2), StudyConfig(seconds=12.0))
+    after = trajectory.t > 3.0
+    assert trajectory.state[:, 4].min() == 1.0  # it never transforms
+    for tuning, low, high in (({}, 1.5, 0.99), ({"edge_floor": 0.0}, 0.0, 0.0)):
+        out = run_estimator(NAME, trajectory, nominal, INITIAL_OFFSET, **tuning)
+        err = np.abs(out["estimate"][after, 2] - trajectory.state[after, 2])
+        std = out["std"][after, 2]
+        assert (std.min() >= low) and (np.mean(err <= 2.0 * std) >= high), (tuning, std.min())
+        if low == 0.0:
+            assert std.min() < 0.2 and np.mean(err <= 2.0 * std) < 0.5
+
+
 def test_curvature_noise_is_the_second_order_divided_difference_term():
     """Just below the band the secant over T ± δ leaves out the transformation's onset: the second
     difference f(T + δ) + f(T − δ) − 2 f(T) of ξ̇ is the one above the band, and P grows by
@@ -338,27 +376,26 @@ def sweep():
 @pytest.mark.slow
 @pytest.mark.parametrize("profile", ["paper", "pwm"])
 def test_start_offsets(sweep, profile):
-    """Nominal plant, T̂ started −3, 0 and +3 °C off: T RMSE after 20 s ≤ 0.5 °C (paper 0.12–0.16,
-    PWM 0.33–0.41), θ ≤ 0.25°, σ ≤ 3 MPa; θ and σ inside ±2σ on ≥ 95 % of the steps, T on ≥ 90 %
-    (0.94–1.00)."""
+    """Nominal plant, T̂ started −3, 0 and +3 °C off: T RMSE after 20 s ≤ 0.5 °C (paper 0.13–0.15,
+    PWM 0.29–0.34), θ ≤ 0.25°, σ ≤ 3 MPa; θ, T and σ inside ±2σ on ≥ 95 % of the steps (T 0.996–1.00;
+    without the edge floor, ``edge_floor=0``, T on the PWM profile 0.94)."""
     for case in OFFSET_CASES:
         m = sweep[profile, case]
         assert m["T"] <= 0.5 and m["theta_deg"] <= 0.25 and m["sigma_MPa"] <= 3.0, (case, m)
-        assert m["cover_T"] >= 0.9 and m["cover_theta"] >= 0.95 and m["cover_sigma"] >= 0.95, (case, m)
+        assert m["cover_T"] >= 0.95 and m["cover_theta"] >= 0.95 and m["cover_sigma"] >= 0.95, (case, m)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("profile", "cover_T"), [("paper", 0.72), ("pwm", 0.95)])
-def test_thermal_mismatch(sweep, profile, cover_T):
-    """h0, r_e, c_p × 0.8 and × 1.2: T RMSE after 20 s ≤ 1.5 °C (0.08–0.64), θ ≤ 0.25°, σ ≤ 3 MPa,
-    where every ξ-free estimator is 2.4–8.8 °C off. T inside ±2σ: on the PWM profile ≥ 95 % of the
-    steps (0.98–1.00), on the paper profile ≥ 72 % (0.92–0.99, but 0.75 at r_e × 1.2, the wire held
-    just below its band); without the curvature term (``curvature_noise=0``) r_e × 1.2 on the PWM
-    profile is 0.69."""
+@pytest.mark.parametrize("profile", ["paper", "pwm"])
+def test_thermal_mismatch(sweep, profile):
+    """h0, r_e, c_p × 0.8 and × 1.2: T RMSE after 20 s ≤ 1.5 °C (0.08–0.42), θ ≤ 0.25°, σ ≤ 3 MPa,
+    where every ξ-free estimator is 2.4–8.8 °C off; θ, T and σ inside ±2σ on ≥ 95 % of the steps
+    (T 0.98–1.00). Without the edge floor (``edge_floor=0``) T at r_e × 1.2 on the paper profile,
+    the wire held just below its band, is inside on 0.75."""
     for case in THERMAL_CASES:
         m = sweep[profile, case]
         assert m["T"] <= 1.5 and m["theta_deg"] <= 0.25 and m["sigma_MPa"] <= 3.0, (case, m)
-        assert m["cover_T"] >= cover_T and m["cover_theta"] >= 0.95 and m["cover_sigma"] >= 0.95, (case, m)
+        assert m["cover_T"] >= 0.95 and m["cover_theta"] >= 0.95 and m["cover_sigma"] >= 0.95, (case, m)
 
 
 @pytest.mark.slow

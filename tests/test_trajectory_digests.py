@@ -123,7 +123,7 @@ DIGESTS = {
     "estimator-aekf": "b9c7299cac1d3f7d",
     "estimator-ekf": "b3527c199bed7adf",
     "estimator-ekf_ui": "86f131f4e509f669",
-    "estimator-hybrid_ekf": "85bd6a97c1e45096",
+    "estimator-hybrid_ekf": "e3cad6bfaf756474",
     "plant": "fd976504f6c4e579",
     "plant-randomised": "3f8126cac7b5ecc5",
     "statics": "85fabad21d6d5204",
