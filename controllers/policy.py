@@ -4,7 +4,7 @@ A saved policy is a folder with ``policy.json`` (a `PolicySpec`: algorithm, env 
 the wrapper chain used in training, the voltage range), the SB3 ``model.zip`` and, if the
 observations were normalised, the frozen ``vecnormalize.pkl`` statistics. The controller replays
 that wrapper chain at the plant's control period: it holds each action for the action repeat,
-rebuilds the observation transform (true state, angle history), normalises with the frozen
+rebuilds the observation transform (true state, angle history, error integral), normalises with the frozen
 statistics and maps the agent's action from its [-1, 1] box back to volts.
 
 This module imports numpy only; torch and SB3 are imported by `PolicyController.load`.
@@ -22,7 +22,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["POLICY_FILE", "HistoryBuffer", "PolicyController", "PolicySpec", "make_env", "oracle_observation"]
+__all__ = [
+    "POLICY_FILE",
+    "ErrorIntegrator",
+    "HistoryBuffer",
+    "PolicyController",
+    "PolicySpec",
+    "make_env",
+    "oracle_observation",
+]
 
 POLICY_FILE = "policy.json"
 SPEC_FORMAT = 1
@@ -32,8 +40,12 @@ PA_PER_MPA = 1e6
 ACTION_REPEAT = "training.rl_wrappers.ActionRepeat"
 ORACLE_STATE = "training.rl_wrappers.OracleState"
 ANGLE_HISTORY = "training.rl_wrappers.AngleHistory"
+ERROR_INTEGRAL = "training.rl_wrappers.ErrorIntegral"
 RESCALE_ACTION = "gymnasium.wrappers.RescaleAction"
-KNOWN_WRAPPERS = (ACTION_REPEAT, ORACLE_STATE, ANGLE_HISTORY, RESCALE_ACTION)
+KNOWN_WRAPPERS = (ACTION_REPEAT, ORACLE_STATE, ANGLE_HISTORY, ERROR_INTEGRAL, RESCALE_ACTION)
+INTEGRAL_OUTSIDE_HISTORY = (
+    f"{ERROR_INTEGRAL} reads the angle at the observation's start: put it inside AngleHistory"
+)
 
 
 def check_count(name: str, value: Any, low: int = 1) -> int:
@@ -89,6 +101,81 @@ class HistoryBuffer:
 
     def _vector(self, obs: np.ndarray) -> np.ndarray:
         return np.array([*self._angles, *self._volts, obs[-1]], dtype=np.float32)
+
+
+def _positive_number(name: str, value: Any) -> float:
+    number = not isinstance(value, bool) and isinstance(value, (int, float, np.floating, np.integer))
+    if not number or not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"ErrorIntegral {name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+class ErrorIntegrator:
+    """The leaky, clipped integral I (rad·s) of the angle error θ_ref − θ, appended to an
+    observation that starts with the angle θ (rad: θ̂, θ_measured or the true θ) and ends with
+    θ_ref (rad).
+
+    At each `push`, over Δt = info["time"] − the previous time (s):
+    I ← clip(exp(−Δt/τ) · I + clip(θ_ref − θ, ±error_clip_rad) · Δt, ±limit_rad_s), the error read
+    after the interval (backward Euler). ``time_constant_s`` τ (s) is the leak (None: none). Two
+    anti-windup clips: the integrand (``error_clip_rad``, None: none), so that a large step adds
+    little, and the integral itself, |I| ≤ ``limit_rad_s``. `reset` sets I = 0. The vector is
+    [observation…, I].
+    """
+
+    KEYWORDS = ("limit_rad_s", "time_constant_s", "error_clip_rad")
+
+    def __init__(
+        self,
+        limit_rad_s: float = 0.2,
+        time_constant_s: float | None = None,
+        error_clip_rad: float | None = None,
+    ) -> None:
+        self.limit_rad_s = _positive_number("limit_rad_s", limit_rad_s)
+        self.time_constant_s = (
+            None if time_constant_s is None else _positive_number("time_constant_s", time_constant_s)
+        )
+        self.error_clip_rad = (
+            None if error_clip_rad is None else _positive_number("error_clip_rad", error_clip_rad)
+        )
+        self.value = 0.0
+        self._time = 0.0
+
+    def reset(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        self.value = 0.0
+        self._time = self._read_time(info)
+        return self._vector(observation)
+
+    def push(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        time = self._read_time(info)
+        dt = time - self._time
+        if not dt >= 0.0:
+            raise ValueError(f"ErrorIntegral: info['time'] went back from {self._time} s to {time} s")
+        obs = np.asarray(observation)
+        error = float(obs[-1]) - float(obs[0])
+        if self.error_clip_rad is not None:
+            error = min(max(error, -self.error_clip_rad), self.error_clip_rad)
+        decay = 1.0 if self.time_constant_s is None else math.exp(-dt / self.time_constant_s)
+        self.value = min(max(decay * self.value + error * dt, -self.limit_rad_s), self.limit_rad_s)
+        self._time = time
+        return self._vector(obs)
+
+    @staticmethod
+    def _read_time(info: Mapping[str, Any]) -> float:
+        if "time" not in info:
+            raise ValueError("ErrorIntegral needs the env's info['time'] (s); this info has none")
+        return float(info["time"])
+
+    def _vector(self, observation: np.ndarray) -> np.ndarray:
+        return np.append(np.asarray(observation, dtype=np.float32), np.float32(self.value))
+
+
+def error_integrator(kwargs: Mapping[str, Any]) -> ErrorIntegrator:
+    """An `ErrorIntegrator` of a wrapper's keywords, or a ValueError naming the unknown ones."""
+    unknown = sorted(set(kwargs) - set(ErrorIntegrator.KEYWORDS))
+    if unknown:
+        raise ValueError(f"ErrorIntegral takes {ErrorIntegrator.KEYWORDS}, got unknown keyword(s) {unknown}")
+    return ErrorIntegrator(**kwargs)
 
 
 @dataclass(frozen=True)
@@ -182,6 +269,17 @@ class _History:
         return self.buffer.push(obs, info["voltage"])
 
 
+class _Integral:
+    def __init__(self, kwargs: Mapping[str, Any]) -> None:
+        self.integrator = error_integrator(kwargs)
+
+    def first(self, obs, info):
+        return self.integrator.reset(obs, info)
+
+    def next(self, obs, info):
+        return self.integrator.push(obs, info)
+
+
 class PolicyController:
     """An SB3 policy as a controller: ``act(observation, info)`` returns volts, shape (1,).
 
@@ -207,7 +305,7 @@ class PolicyController:
         self._inner: list[Any] = []  # transforms applied every control period
         self._outer: list[Any] = []  # transforms applied at decisions (outside the action repeat)
         self._agent_range: tuple[float, float] | None = None
-        after_repeat = False
+        after_repeat = history = False
         for name, kwargs in wrappers:
             stage = self._outer if after_repeat else self._inner
             if name == ACTION_REPEAT:
@@ -219,6 +317,11 @@ class PolicyController:
                 stage.append(_Oracle())
             elif name == ANGLE_HISTORY:
                 stage.append(_History(kwargs.get("length", 8)))
+                history = True
+            elif name == ERROR_INTEGRAL:
+                if history:
+                    raise ValueError(INTEGRAL_OUTSIDE_HISTORY)
+                stage.append(_Integral(kwargs))
             elif name == RESCALE_ACTION:
                 self._agent_range = (float(kwargs["min_action"]), float(kwargs["max_action"]))
             else:

@@ -197,7 +197,8 @@ def test_rl_policies_skipped_with_a_note_without_sb3(tmp_path, monkeypatch, caps
 
 def test_classic_controllers_get_the_default_observer_and_policies_the_one_they_record():
     """The classic controllers' EKF-UI has the package's default tuning; a saved policy's observer
-    has the tuning its policy.json records (the shipped ones were trained with P0_T = 1 °C²)."""
+    has the tuning its policy.json records (the first shipped ones were trained with P0_T = 1 °C²,
+    not today's default)."""
     from types import SimpleNamespace
 
     from controllers.policy import PolicySpec
@@ -212,7 +213,8 @@ def test_classic_controllers_get_the_default_observer_and_policies_the_one_they_
         spec = PolicySpec.read(folder)
         env = policy_env(SimpleNamespace(spec=spec, env_id=spec.env_id), scenario)
         p0 = env.get_wrapper_attr("observer").tuning.P0
-        assert p0 == tuple(spec.env_kwargs["P0"]) and p0[2] == 1.0, folder
+        assert p0 == tuple(spec.env_kwargs["P0"]), folder
+        assert p0[2] == 1.0 or folder.name not in ("ppo_ekfui", "td3_ekfui"), folder
 
 
 @pytest.fixture

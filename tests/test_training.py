@@ -311,7 +311,7 @@ def test_policy_controller_refuses_a_normalised_model_without_its_chain():
     assert PolicyController(volts).repeat == 1
 
 
-@pytest.mark.parametrize("name", ["ppo_ekfui", "td3_ekfui"])
+@pytest.mark.parametrize("name", ["ppo_ekfui", "td3_ekfui", "td3_integral_ekfui"])
 def test_shipped_policy_loads_and_meets_its_figures(name):
     """The benchmark's scenarios: never over T_max; staircase RMSE within 1.5× of LQR on EKF-UI."""
     from training import benchmark
@@ -325,6 +325,23 @@ def test_shipped_policy_loads_and_meets_its_figures(name):
         assert m["time_over_T_max_s"] == 0.0 and m["peak_T_C"] < 120.0, (name, m["peak_T_C"])
     ((_, lqr, _),) = benchmark.run_benchmark([benchmark.Job("lqr", "staircase")], workers=1, progress=str)
     assert results["staircase"]["rmse_deg"] <= 1.5 * lqr["rmse_deg"], (results["staircase"], lqr)
+
+
+def test_integral_policy_meets_the_precision_targets_it_claims():
+    """docs/rl.md: on the staircase a worst steady error ≤ 0.5° and an RMSE below the best classic
+    law's (adaptive-sliding), on `mismatch` an RMSE below PID's; its mismatched steady error,
+    1.14°, misses the 1.0° target (asserted below 1.2°, far under the other policies' 6–11°)."""
+    from training import benchmark
+    from training.evaluate import evaluate_on_scenarios
+
+    folder = POLICIES / "td3_integral_ekfui"
+    results = {job.scenario: m for job, m, _ in evaluate_on_scenarios(folder, ["staircase", "mismatch"])}
+    jobs = [benchmark.Job("adaptive-sliding", "staircase"), benchmark.Job("pid", "mismatch")]
+    (_, adaptive, _), (_, pid, _) = benchmark.run_benchmark(jobs, workers=1, progress=str)
+    assert results["staircase"]["steady_error_deg"] <= 0.5
+    assert results["staircase"]["rmse_deg"] <= adaptive["rmse_deg"]
+    assert results["mismatch"]["rmse_deg"] <= pid["rmse_deg"]
+    assert results["mismatch"]["steady_error_deg"] <= 1.2
 
 
 def test_controllers_and_env_work_without_torch():

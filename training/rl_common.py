@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from controllers.policy import ALGOS, ANGLE_HISTORY, ORACLE_STATE, RESCALE_ACTION
+from controllers.policy import ALGOS, ANGLE_HISTORY, ERROR_INTEGRAL, ORACLE_STATE, RESCALE_ACTION
 from sma_gym._io import current_umask
 
 __all__ = [
@@ -40,6 +40,8 @@ OBS_WRAPPERS = {
     "none": None,
     "oracle": (ORACLE_STATE, {}),
     "history": (ANGLE_HISTORY, {"length": 8}),
+    # the error integral (rad·s), integrand clipped to ±1°, integral to ±0.05 rad·s (anti-windup)
+    "integral": (ERROR_INTEGRAL, {"limit_rad_s": 0.05, "error_clip_rad": 0.0175}),
 }
 EXPONENT_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 ZOO_ONLY = ("frame_stack", "callback", "vec_env_wrapper", "normalize_kwargs")  # not supported here

@@ -4,6 +4,7 @@
 - `ActionRepeat`: the agent acts every ``repeat`` control periods (rewards summed).
 - `OracleState`: the observation is the true state from ``info["state"]`` (the oracle).
 - `AngleHistory`: the observation is a short history of measured angles and applied voltages.
+- `ErrorIntegral`: appends the leaky, clipped integral of θ_ref − θ (rad·s): integral action.
 - `PrecisionReward`: adds terms that pay for the last degree to the env's reward (training only:
   the saved policy does not record it, the benchmark's metrics decide).
 
@@ -18,12 +19,20 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controllers.policy import HistoryBuffer, check_count, oracle_observation
+from controllers.policy import (
+    INTEGRAL_OUTSIDE_HISTORY,
+    ErrorIntegrator,
+    HistoryBuffer,
+    check_count,
+    oracle_observation,
+)
 
 __all__ = [
     "PRECISION_REWARD",
     "ActionRepeat",
     "AngleHistory",
+    "ErrorIntegral",
+    "ErrorIntegrator",
     "HistoryBuffer",
     "OracleState",
     "PrecisionReward",
@@ -97,6 +106,46 @@ class AngleHistory(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return self.buffer.push(obs, info["voltage"]), reward, terminated, truncated, info
+
+
+class ErrorIntegral(gym.Wrapper):
+    """Observation: the wrapped one with the integral I (rad·s) of θ_ref − θ appended, θ its first
+    entry (θ̂ on ``SMAArmEstimated-v0``, θ_measured on ``SMAArm-v0``, the true θ after
+    `OracleState`) and θ_ref its last; see `ErrorIntegrator` (leak ``time_constant_s`` in s, None:
+    none; anti-windup clips ``error_clip_rad`` on the integrand, rad, and ``limit_rad_s`` on I,
+    rad·s). I = 0 at reset; the time step is read from
+    ``info["time"]``. Outside `ActionRepeat` it is updated once per agent step (Δt = agent period),
+    inside it once per control period. It cannot wrap an `AngleHistory` (its first entry is old).
+    """
+
+    def __init__(
+        self, env: gym.Env, limit_rad_s: float = 0.2, time_constant_s: float | None = None,
+        error_clip_rad: float | None = None,
+    ) -> None:  # fmt: skip
+        super().__init__(env)
+        inner = env
+        while isinstance(inner, gym.Wrapper):
+            if isinstance(inner, AngleHistory):
+                raise ValueError(INTEGRAL_OUTSIDE_HISTORY)
+            inner = inner.env
+        self.integrator = ErrorIntegrator(limit_rad_s, time_constant_s, error_clip_rad)
+        space = env.observation_space
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1 or space.shape[0] < 2:
+            raise ValueError(f"ErrorIntegral expects a flat Box observation [θ, …, θ_ref], got {space}")
+        bound = np.float32(self.integrator.limit_rad_s)
+        self.observation_space = spaces.Box(
+            np.append(space.low, -bound).astype(np.float32),
+            np.append(space.high, bound).astype(np.float32),
+            dtype=np.float32,
+        )
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self.integrator.reset(obs, info), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self.integrator.push(obs, info), reward, terminated, truncated, info
 
 
 def precision_terms(

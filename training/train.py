@@ -59,7 +59,8 @@ VEC_ENVS = ("native", "dummy")
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run. env_kwargs: keywords of the env id; obs_wrapper: "none", "oracle" (true
-    state) or "history" (angle/voltage history); hyperparams: overrides of the YAML entry;
+    state), "history" (angle/voltage history) or "integral" (the error integral appended);
+    hyperparams: overrides of the YAML entry;
     n_timesteps: agent steps (None: the YAML's); eval_freq and checkpoint_freq: agent steps between
     evaluations / checkpoints; eval_episodes: episodes per evaluation; vec_env: the training envs,
     "native" (the env id's batched vector env where it has one and the wrapper chain allows it,
@@ -454,7 +455,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--obs-wrapper",
         choices=sorted(OBS_WRAPPERS),
         default="none",
-        help="observation variant: none (the env's), oracle (true state), history (angle/voltage history)",
+        help="observation variant: none (the env's), oracle (true state), history (angle/voltage history), "
+        "integral (the env's plus the integral of θ_ref − θ, see training.rl_wrappers.ErrorIntegral)",
     )
     parser.add_argument(
         "--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML entry"
