@@ -130,6 +130,33 @@ def test_yaml_env_kwargs_sit_under_the_command_lines_and_stay_out_of_the_policy(
     assert [n for n, _ in policy_chain(chain)] == [n for n, _ in chain[1:]]
 
 
+def test_the_evaluation_env_pays_the_envs_own_reward(tmp_path):
+    """`eval_vec_env` (what `train` evaluates and picks ``best/`` through) drops PrecisionReward:
+    its reward is the one of the env wrapped in the rest of the chain, with no precision terms."""
+    from training.rl_common import make_env
+    from training.train import eval_vec_env
+
+    config = TrainConfig(
+        "td3", tmp_path, env_id="SMAArm-v0", env_kwargs={"episode_seconds": 1.0},
+        hyperparams_file=PRECISION_FILE,
+    )  # fmt: skip
+    zoo, chain = resolve(config)
+    config = with_yaml_env_kwargs(config, zoo)
+    layer, layers = eval_vec_env(config, chain).envs[0], []
+    while hasattr(layer, "env"):
+        layers.append(type(layer))
+        layer = layer.env
+    assert PrecisionReward not in layers
+    action = np.zeros((1, 1), dtype=np.float32)  # RescaleAction's −1..1: 2.5 V
+    steps = []
+    for env in (eval_vec_env(config, chain).envs[0], make_env(config.env_id, config.env_kwargs, chain[1:]),
+                make_env(config.env_id, config.env_kwargs, chain)):  # fmt: skip
+        env.reset(seed=3)
+        steps.append(env.step(action[0]))
+    assert steps[0][1] == steps[1][1]
+    assert "reward_terms" not in steps[0][4] and "reward_terms" in steps[2][4]  # PrecisionReward's record
+
+
 @pytest.mark.slow  # a tiny training run (≈ 8 s under load)
 def test_randomised_precision_training_saves_a_nominal_policy(tmp_path):
     from tests.test_training import TINY, controller_volts

@@ -329,8 +329,7 @@ def test_shipped_policy_loads_and_meets_its_figures(name):
 
 def test_integral_policy_meets_the_precision_targets_it_claims():
     """docs/rl.md: on the staircase a worst steady error ≤ 0.5° and an RMSE below the best classic
-    law's (adaptive-sliding), on `mismatch` an RMSE below PID's; its mismatched steady error,
-    1.14°, misses the 1.0° target (asserted below 1.2°, far under the other policies' 6–11°)."""
+    law's (adaptive-sliding), on `mismatch` a worst steady error ≤ 1.0° and an RMSE below PID's."""
     from training import benchmark
     from training.evaluate import evaluate_on_scenarios
 
@@ -341,7 +340,7 @@ def test_integral_policy_meets_the_precision_targets_it_claims():
     assert results["staircase"]["steady_error_deg"] <= 0.5
     assert results["staircase"]["rmse_deg"] <= adaptive["rmse_deg"]
     assert results["mismatch"]["rmse_deg"] <= pid["rmse_deg"]
-    assert results["mismatch"]["steady_error_deg"] <= 1.2
+    assert results["mismatch"]["steady_error_deg"] <= 1.0
 
 
 def test_controllers_and_env_work_without_torch():

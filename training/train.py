@@ -168,6 +168,12 @@ def _vec_env(config: TrainConfig, chain, n_envs: int, native: bool = False):
     return DummyVecEnv([factory] * n_envs)
 
 
+def eval_vec_env(config: TrainConfig, chain):
+    """The one-env evaluation ``DummyVecEnv``: the training env less `TRAINING_ONLY_WRAPPERS`, so
+    the evaluation returns (and the ``best/`` choice) are in the env's own reward units."""
+    return _vec_env(config, policy_chain(chain), 1)
+
+
 def recorded_env_kwargs(env, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """``env_kwargs`` plus, when ``env`` estimates its state, the observer's name and every field
     of its tuning, defaults resolved (the sub-step count it chose): what a saved policy records,
@@ -368,7 +374,7 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
         raise UsageError(f"--resume: no checkpoint in {out / 'checkpoints'} (last.json is missing)")
 
     env = _vec_env(config, chain, zoo.n_envs, native=config.vec_env == "native")
-    eval_env = _vec_env(config, policy_chain(chain), 1)  # the env's own reward
+    eval_env = eval_vec_env(config, chain)
     if zoo.normalize is not None:
         gamma = zoo.algo_kwargs.get("gamma", 0.99)
         if last is not None and last["vecnormalize"]:
