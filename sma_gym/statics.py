@@ -67,7 +67,7 @@ def steady_temperature(voltage: float, params: SMAArmParams) -> float:
         if hi > params.T_amb + MAX_HEATING:
             raise FieldError(
                 f"{voltage} V would heat the wire more than {MAX_HEATING:g} °C above T_amb "
-                f"(h0={params.h0}, h2={params.h2}, r_e={params.r_e})",
+                f"(h0={params.h0}, h2={params.h2}, r_e={params.r_e}; expected a lower V_max)",
                 fields=("h0", "h2", "r_e", "V_max"),
                 rule="a finite steady temperature",
             )

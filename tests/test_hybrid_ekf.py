@@ -436,3 +436,9 @@ def test_real_time_on_one_core_and_batched():
     for _ in range(200):
         envs.step(actions)
     assert (time.perf_counter() - start) / 200 / 16 < 1e-3
+
+
+@pytest.mark.parametrize("keywords", [{"dt": 1e9}, {"dt": 0.01, "n_substeps": 10**9}])
+def test_a_control_period_of_too_many_sub_steps_is_refused(keywords):
+    with pytest.raises(ValueError, match="at most 100000 RK4 sub-steps"):
+        make_estimator("hybrid_ekf", **keywords)
