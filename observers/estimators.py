@@ -196,6 +196,16 @@ def _cold_state(params: SMAArmParams, n: int) -> np.ndarray:
     return x
 
 
+def substep_count(dt: float, step: float, requested: int | None, kind: str) -> int:
+    """``requested`` sub-steps per control interval, else ⌈dt / step⌉; ValueError (naming
+    n_substeps or dt) above MAX_SUBSTEPS. ``kind`` names the integrator in the message."""
+    n = requested or max(1, math.ceil(dt / step - 1e-9))
+    if n > MAX_SUBSTEPS:
+        name = "n_substeps" if requested else f"dt={dt} s (⌈dt / {step} s⌉ sub-steps)"
+        raise ValueError(f"{name}: at most {MAX_SUBSTEPS} {kind} sub-steps per control interval, got {n}")
+    return n
+
+
 class Estimator:
     """Common machinery of every estimator, built on its :class:`~observers.kernel.FilterKernel`.
 
@@ -417,10 +427,7 @@ class KalmanEstimator(Estimator):
             return self._euler_growth(k, n_states, model)
 
         default = max(1, math.ceil(self.dt / EULER_STEP_MAX - 1e-9))
-        n = requested or default
-        if n > MAX_SUBSTEPS:
-            name = "n_substeps" if requested else f"dt={self.dt} s (⌈dt / {EULER_STEP_MAX} s⌉ sub-steps)"
-            raise ValueError(f"{name}: at most {MAX_SUBSTEPS} Euler sub-steps per control interval, got {n}")
+        n = substep_count(self.dt, EULER_STEP_MAX, requested, "Euler")
         while requested is None and growth_of(n) > EULER_GROWTH_MAX and n < 64 * default:
             n *= 2
         growth = growth_of(n)

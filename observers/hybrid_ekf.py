@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from observers import hybrid
-from observers.estimators import MAX_SUBSTEPS, Estimator, KalmanTuning, _positive
+from observers.estimators import Estimator, KalmanTuning, _positive, substep_count
 from observers.kernel import FilterKernel, FilterState
 from sma_gym.model import rebase_memories
 
@@ -103,12 +103,7 @@ class HybridEKF(Estimator):
 
     def make_kernel(self) -> FilterKernel:
         t = self.tuning
-        self.n_substeps = t.n_substeps or max(1, math.ceil(self.dt / SUBSTEP - 1e-9))
-        if self.n_substeps > MAX_SUBSTEPS:
-            name = "n_substeps" if t.n_substeps else f"dt={self.dt} s (⌈dt / {SUBSTEP} s⌉ sub-steps)"
-            raise ValueError(
-                f"{name}: at most {MAX_SUBSTEPS} RK4 sub-steps per control interval, got {self.n_substeps}"
-            )
+        self.n_substeps = substep_count(self.dt, SUBSTEP, t.n_substeps, "RK4")
         scale = hybrid.state_scale()
         model = self.params.plant_vector()
         constants = hybrid.make_constants(
