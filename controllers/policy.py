@@ -34,7 +34,8 @@ __all__ = [
 
 POLICY_FILE = "policy.json"
 SPEC_FORMAT = 1
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "ppo_lstm")  # ppo_lstm: sb3-contrib's RecurrentPPO (RL Zoo's name)
+RECURRENT_ALGOS = ("ppo_lstm",)  # policies that carry a hidden state from step to step
 PA_PER_MPA = 1e6
 
 ACTION_REPEAT = "training.rl_wrappers.ActionRepeat"
@@ -53,6 +54,19 @@ def check_count(name: str, value: Any, low: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+def algorithm_class(algo: str):
+    """The SB3 (or, for ``ppo_lstm``, sb3-contrib) class of ``algo``; imports torch."""
+    if algo == "ppo_lstm":
+        from sb3_contrib import RecurrentPPO
+
+        return RecurrentPPO
+    import stable_baselines3 as sb3
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
 
 
 def make_env(env_id: str, **kwargs: Any):
@@ -182,10 +196,10 @@ def error_integrator(kwargs: Mapping[str, Any]) -> ErrorIntegrator:
 class PolicySpec:
     """What `PolicyController.load` needs to rebuild a saved policy (the ``policy.json`` file).
 
-    algo: "ppo", "sac" or "td3"; env_id and env_kwargs: the plant-rate env it was trained on
-    (the observation it expects); wrappers: the training chain innermost first, as
-    ``(class path, kwargs)`` pairs; voltage_range: the env's action box (V); model_file and
-    vecnormalize_file: names inside the folder (None: no observation normalisation);
+    algo: "ppo", "sac", "td3" or "ppo_lstm" (RecurrentPPO); env_id and env_kwargs: the
+    plant-rate env it was trained on (the observation it expects); wrappers: the training chain
+    innermost first, as ``(class path, kwargs)`` pairs; voltage_range: the env's action box (V);
+    model_file and vecnormalize_file: names inside the folder (None: no observation normalisation);
     timesteps and seed: of the training run; command: the command line that produced it.
     """
 
@@ -297,8 +311,11 @@ class PolicyController:
         wrappers: Sequence[tuple[str, Mapping[str, Any]]] = (),
         voltage_range: tuple[float, float] | None = None,
         spec: PolicySpec | None = None,
+        recurrent: bool = False,
     ) -> None:
         self.model = model
+        self.recurrent = bool(recurrent)
+        self._hidden: Any = None
         self.vecnormalize = vecnormalize
         self.spec = spec
         self.repeat = 1
@@ -353,10 +370,7 @@ class PolicyController:
         """Load a saved policy folder (``policy.json``, the model, the VecNormalize statistics)."""
         folder = Path(path)
         spec = PolicySpec.read(folder)
-        import stable_baselines3 as sb3  # the RL path only
-
-        algo = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[spec.algo]
-        model = algo.load(folder / spec.model_file, device=device)
+        model = algorithm_class(spec.algo).load(folder / spec.model_file, device=device)
         vecnormalize = None
         if spec.vecnormalize_file is not None:
             import pickle
@@ -371,6 +385,7 @@ class PolicyController:
             wrappers=spec.wrappers,
             voltage_range=spec.voltage_range,
             spec=spec,
+            recurrent=spec.algo in RECURRENT_ALGOS,
         )
 
     @property
@@ -386,9 +401,11 @@ class PolicyController:
         return make_env(self.env_id, **{**self.spec.env_kwargs, **overrides})
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the held action and the observation history (the policy itself is deterministic)."""
+        """Forget the held action, the observation history and a recurrent policy's hidden state
+        (the policy itself is deterministic)."""
         self._k = 0
         self._held = np.zeros(1, dtype=np.float32)
+        self._hidden = None
 
     def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
         """Volts, shape (1,), for this control period; call `reset` at the start of each episode."""
@@ -399,16 +416,22 @@ class PolicyController:
         if self._k % self.repeat == 0:
             for t in self._outer:
                 obs = t.first(obs, info) if first else t.next(obs, info)
-            self._held = self._decide(obs)
+            self._held = self._decide(obs, first)
         self._k += 1
         return self._held.copy()
 
-    def _decide(self, obs: np.ndarray) -> np.ndarray:
+    def _decide(self, obs: np.ndarray, first: bool) -> np.ndarray:
         if not np.isfinite(obs).all():
             raise ValueError(f"the policy's observation is not finite: {obs!r}")
         if self.vecnormalize is not None:
             obs = self.vecnormalize.normalize_obs(obs)
-        action, _ = self.model.predict(obs, deterministic=True)
+        if self.recurrent:  # one env of a batch, as SB3's evaluate_policy runs it
+            start = np.array([first])
+            action, self._hidden = self.model.predict(
+                obs[None], state=self._hidden, episode_start=start, deterministic=True
+            )
+        else:
+            action, _ = self.model.predict(obs, deterministic=True)
         a = np.asarray(action, dtype=np.float32).reshape(1)
         if self._to_volts is not None:
             a = self._to_volts(a)

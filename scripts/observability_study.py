@@ -1,18 +1,22 @@
-"""What the EKF-UI observer buys an RL agent: one algorithm, one budget, three observations.
+"""What the EKF-UI observer buys an RL agent: one budget, four observations, IQMs over seeds.
 
 Variants (all on the same plant, reward and staircase task):
 
 - ``raw``: ``SMAArm-v0`` with an `AngleHistory` of 8 agent periods (measured angles and the
   voltages applied), i.e. what an agent without an observer can see;
 - ``ekf_ui``: ``SMAArmEstimated-v0``, the EKF-UI estimate ``[θ̂, ω̂, T̂, σ̂, d̂, θ_ref]``;
-- ``oracle``: ``SMAArm-v0`` with `OracleState`, the true ``[θ, ω, T, σ, ξ, θ_ref]``.
+- ``oracle``: ``SMAArm-v0`` with `OracleState`, the true ``[θ, ω, T, σ, ξ, θ_ref]``;
+- ``lstm``: RecurrentPPO (``ppo_lstm``, always) on ``SMAArm-v0`` with the last measured angle and
+  applied voltage only: does a policy's own memory replace the observer?
 
 Each variant is trained with every seed (``sma-gym train`` settings, the YAML of the algorithm),
 then its best checkpoint is run at the plant period on held-out staircase episodes. Writes
-``runs.csv`` (one row per run) and ``table.md`` (mean ± std over seeds) to ``--out``; finished
-runs are reused, so an interrupted study continues where it stopped.
+``runs.csv`` (one row per run) and ``table.md`` (interquartile mean over seeds with its 95 %
+stratified bootstrap CI, and the probability that a run of one variant has a lower RMSE than a
+run of another) to ``--out``; finished runs are reused, so an interrupted study continues where
+it stopped, and several processes can share the work (``--seeds``/``--variants``).
 
-    PYTHONPATH=. python scripts/observability_study.py --algo ppo --seeds 0 1 2 -n 300000 \
+    PYTHONPATH=. python scripts/observability_study.py --algo ppo --seeds 0 1 2 3 4 -n 300000 \
         --table docs/img/observability.md --plot docs/img/observability_curves.png
 """
 
@@ -31,20 +35,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from controllers.policy import ALGOS
 from sma_gym._io import write_text
 from training.evaluate import evaluate_folder, summarize_episode
-from training.rl_plots import plot_learning_curves
 from training.train import TrainConfig, train
 
-VARIANTS = {  # name -> (env id, observation wrapper, description)
-    "raw": ("SMAArm-v0", "history", "measured angle + voltage history (8 × 0.1 s)"),
-    "ekf_ui": ("SMAArmEstimated-v0", "none", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
-    "oracle": ("SMAArm-v0", "oracle", "true state [θ, ω, T, σ, ξ] from info"),
+VARIANTS = {  # name -> (algorithm, None: --algo; env id; observation wrapper; description)
+    "raw": (None, "SMAArm-v0", "history", "measured angle + voltage history (8 × 0.1 s)"),
+    "ekf_ui": (None, "SMAArmEstimated-v0", "none", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
+    "oracle": (None, "SMAArm-v0", "oracle", "true state [θ, ω, T, σ, ξ] from info"),
+    "lstm": ("ppo_lstm", "SMAArm-v0", "angle", "LSTM policy on the last measured angle + voltage"),
 }
 EVAL_SEEDS = (100, 101, 102, 103, 104)
 
 
 def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eval_freq: int = 20_000) -> dict:
     """Train (or reuse) one run and evaluate its best policy on the held-out episodes."""
-    env_id, wrapper, _ = VARIANTS[variant]
+    own_algo, env_id, wrapper, _ = VARIANTS[variant]
+    algo = own_algo or algo
     folder = out / f"{variant}-s{seed}"
     record = folder / "study.json"
     if record.is_file():
@@ -83,32 +88,36 @@ def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eva
 
 
 def table(rows: list[dict], algo: str, n_timesteps: int, lqr: dict | None = None) -> str:
-    """Markdown: mean ± std over seeds of each variant (and the LQR reference row)."""
+    """Markdown: per variant the IQM [95 % stratified bootstrap CI] of the RMSE over seeds, the
+    seeds' values, and P(lower RMSE than v): that a run of the row beats a run of variant v."""
+    from training.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
+
+    rmse = {v: np.array([r["rmse_deg"] for r in rows if r["variant"] == v]) for v in VARIANTS}
+    rmse = {v: x for v, x in rmse.items() if len(x)}
     lines = [
-        f"{algo.upper()}, {n_timesteps} agent steps (0.1 s each) per run; held-out staircase episodes, "
-        f"seeds {EVAL_SEEDS[0]}–{EVAL_SEEDS[-1]}.",
+        f"{n_timesteps} agent steps (0.1 s each) per run; held-out staircase episodes, seeds "
+        f"{EVAL_SEEDS[0]}–{EVAL_SEEDS[-1]}; IQM over seeds [95 % stratified bootstrap CI].",
         "",
-        "| observation | seeds | staircase RMSE (°) | per seed | peak T (°C) | episodes over T_max | "
-        "return | training (s) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| observation | algorithm | seeds | staircase RMSE (°) | per seed | peak T (°C) | episodes over "
+        "T_max | " + " | ".join(f"P(lower than {v})" for v in rmse) + " |",
+        "|---|---|---|---|---|---|---|" + "---|" * len(rmse),
     ]
-    for variant, (_, _, text) in VARIANTS.items():
+    for variant, x in rmse.items():
         sel = [r for r in rows if r["variant"] == variant]
-        if not sel:
-            continue
-        rmse = np.array([r["rmse_deg"] for r in sel])
-        spread = f" ± {rmse.std(ddof=1):.2f}" if len(sel) > 1 else ""
-        per_seed = ", ".join(f"{v:.2f}" for v in rmse)
+        low, high = stratified_bootstrap_ci(x, seed=0)
+        beats = [
+            "–" if v == variant else f"{probability_of_improvement(-x, -y):.2f}" for v, y in rmse.items()
+        ]
         lines.append(
-            f"| {variant}: {text} | {len(sel)} | {rmse.mean():.2f}{spread} | {per_seed} | "
+            f"| {variant}: {VARIANTS[variant][3]} | {(VARIANTS[variant][0] or algo).upper()} | {len(x)} | "
+            f"{iqm(x):.2f} [{low:.2f}, {high:.2f}] | {', '.join(f'{v:.2f}' for v in x)} | "
             f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
-            f"{np.mean([r['mean_return'] for r in sel]):.0f} | "
-            f"{np.mean([r['train_seconds'] for r in sel]):.0f} |"
+            + " | ".join(beats) + " |"
         )
     if lqr is not None:
         lines.append(
-            f"| reference: LQR (defaults) on the EKF-UI estimate | – | {lqr['rmse_deg']:.2f} | – | "
-            f"{lqr['peak_T']:.1f} | {lqr['over_temperature']} | {lqr['mean_return']:.0f} | – |"
+            f"| reference: LQR (defaults) on the EKF-UI estimate | – | – | {lqr['rmse_deg']:.2f} | – | "
+            f"{lqr['peak_T']:.1f} | {lqr['over_temperature']} |" + " |" * len(rmse)
         )
     return "\n".join(lines) + "\n"
 
@@ -133,13 +142,15 @@ def lqr_reference() -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     parser.add_argument("--algo", default="ppo", choices=ALGOS)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("-n", "--n-timesteps", type=int, default=300_000, help="agent steps per run")
     parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--out", type=Path, default=Path("runs/observability"))
     parser.add_argument("--table", type=Path, help="also copy table.md here (e.g. docs/img/observability.md)")
-    parser.add_argument("--plot", type=Path, help="learning curves of every variant (PNG)")
+    parser.add_argument(
+        "--plot", type=Path, help="IQM learning curves with 95 %% CI bands (PNG; also <name>_wall.png)"
+    )
     args = parser.parse_args(argv)
 
     import torch
@@ -159,10 +170,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.table is not None:
         write_text(args.table, md)
     if args.plot is not None:
+        from training.rl_plots import plot_learning_bands
+
         csvs = {v: [args.out / f"{v}-s{s}" / "evaluations.csv" for s in args.seeds] for v in args.variants}
         groups = {v: [p for p in paths if p.is_file()] for v, paths in csvs.items()}
-        title = f"{args.algo.upper()}: raw angle history vs EKF-UI estimate vs true state"
-        plot_learning_curves({v: p for v, p in groups.items() if p}, args.plot, title)
+        groups = {v: p for v, p in groups.items() if p}
+        title = "raw angle history vs EKF-UI estimate vs true state vs LSTM on the angle"
+        plot_learning_bands(groups, args.plot, "timesteps", title)
+        wall = args.plot.with_name(f"{args.plot.stem}_wall{args.plot.suffix}")
+        plot_learning_bands(groups, wall, "wall_seconds", title)
     print(md)
     return 0
 

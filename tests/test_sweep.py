@@ -85,7 +85,11 @@ def record(tmp_path: Path, name: str) -> dict:
         ({"evaluate": {**TINY_EVALUATE, "colour": 1}}, r"evaluate: unknown key\(s\) 'colour'"),
         (
             {"train": {**TINY_TRAIN, "algos": ["dqn"]}},
-            r"train.algos: expected one of ppo, sac, td3, got 'dqn'",
+            r"train.algos: expected one of ppo, sac, td3, ppo_lstm, got 'dqn'",
+        ),
+        (
+            {"train": {**TINY_TRAIN, "variants": {"v": {"algos": ["lstm"]}}}},
+            r"train.variants.v.algos: expected one of ppo, sac, td3, ppo_lstm, got 'lstm'",
         ),
         (
             {"train": {**TINY_TRAIN, "variants": {"v": {"env": "Pong-v9"}}}},
@@ -107,6 +111,16 @@ def test_spec_grid_and_cell_names():
     assert names[:2] == ["evaluate-pid-nominal-step-up-s0", "evaluate-pid-nominal-step-up-s1"]
     assert len(names) == 4 + 3 and len(set(names)) == len(names)
     assert spec.sections[1].cells[0].config["hyperparams"]["learning_starts"] == 50
+
+
+def test_a_variant_with_its_own_algos_is_trained_with_those_only():
+    variants = {"est": {}, "mem": {"env": "SMAArm-v0", "obs_wrapper": "angle", "algos": ["ppo_lstm"]}}
+    spec = parse_spec({"train": {**TINY_TRAIN, "algos": ["td3", "sac"], "variants": variants}})
+    names = [c.name for c in spec.cells]
+    assert names == ["train-td3-est-none-tiny-s0", "train-sac-est-none-tiny-s0",
+                     "train-ppo_lstm-mem-none-tiny-s0"]  # fmt: skip
+    config = spec.cells[-1].config
+    assert config["algo"] == "ppo_lstm" and config["obs_wrapper"] == "angle" and "algos" not in config
 
 
 def test_shipped_specs_parse():

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import sma_gym  # noqa: F401
-from controllers.policy import PolicyController, PolicySpec
+from controllers.policy import RECURRENT_ALGOS, PolicyController, PolicySpec, algorithm_class
 from training import train as train_mod
 from training.evaluate import summarize_episode
 from training.rl_common import ZooConfig, load_hyperparams, make_env, parse_assignment
@@ -29,6 +29,13 @@ ENV_KWARGS = {"episode_seconds": 3.0}  # 30 agent steps per episode
 # a few hundred steps per algorithm: small batches, early learning starts
 TINY = {
     "ppo": {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2},
+    "ppo_lstm": {
+        "n_envs": 2,
+        "n_steps": 64,
+        "batch_size": 64,
+        "n_epochs": 2,
+        "policy_kwargs": "dict(net_arch=[16], lstm_hidden_size=8)",
+    },
     "sac": {
         "learning_starts": 50,
         "train_freq": 1,
@@ -63,17 +70,22 @@ def tiny_config(tmp_path: Path, algo: str, **kwargs) -> TrainConfig:
 
 
 def wrapped_actions(folder: Path, seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Drive the training wrapper chain with the raw SB3 model: voltages applied and actions."""
-    from stable_baselines3 import PPO, SAC, TD3
-
+    """Drive the training wrapper chain with the raw SB3 model: voltages applied and actions (a
+    recurrent model as SB3's evaluate_policy runs it: a batch of one, its state passed back)."""
     spec = PolicySpec.read(folder)
-    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[spec.algo].load(folder / spec.model_file, device="cpu")
+    model = algorithm_class(spec.algo).load(folder / spec.model_file, device="cpu")
     vn = PolicyController.load(folder).vecnormalize
     env = make_env(spec.env_id, {**spec.env_kwargs, "episode_seconds": 50.0}, spec.wrappers)
     obs, _ = env.reset(seed=seed)
-    volts, actions = [], []
-    for _ in range(n):
-        action, _ = model.predict(vn.normalize_obs(obs) if vn is not None else obs, deterministic=True)
+    volts, actions, state = [], [], None
+    for k in range(n):
+        x = vn.normalize_obs(obs) if vn is not None else obs
+        if spec.algo in RECURRENT_ALGOS:
+            start = np.array([k == 0])
+            action, state = model.predict(x[None], state, episode_start=start, deterministic=True)
+            action = action[0]
+        else:
+            action, _ = model.predict(x, deterministic=True)
         obs, _, terminated, truncated, info = env.step(action)
         volts.append(info["voltage"])
         actions.append(action[0])
@@ -83,7 +95,11 @@ def wrapped_actions(folder: Path, seed: int, n: int) -> tuple[np.ndarray, np.nda
 
 def controller_volts(folder: Path, seed: int, n_steps: int) -> np.ndarray:
     """The same policy as a `PolicyController` at the plant period: the voltage of every step."""
-    controller = PolicyController.load(folder)
+    return controller_volts_of(PolicyController.load(folder), seed, n_steps)
+
+
+def controller_volts_of(controller: PolicyController, seed: int, n_steps: int) -> np.ndarray:
+    """One episode of ``controller`` (reset first) on its own env: the voltage of every step."""
     env = controller.make_env(episode_seconds=50.0)
     obs, info = env.reset(seed=seed)
     controller.reset(seed=seed)
@@ -95,7 +111,7 @@ def controller_volts(folder: Path, seed: int, n_steps: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "ppo_lstm"])
 def test_hyperparams_files_parse_for_both_env_ids(algo):
     for env_id in ("SMAArm-v0", "SMAArmEstimated-v0", "sma_gym:SMAArmEstimated-v0"):
         zoo = ZooConfig.parse(load_hyperparams(algo, env_id))
@@ -143,7 +159,12 @@ def test_observation_wrapper_goes_outside_the_action_repeat(tmp_path):
 
 @pytest.mark.parametrize(
     ("algo", "env_id", "obs_wrapper"),
-    [("ppo", "SMAArm-v0", "history"), ("sac", "SMAArm-v0", "oracle"), ("td3", "SMAArmEstimated-v0", "none")],
+    [
+        ("ppo", "SMAArm-v0", "history"),
+        ("sac", "SMAArm-v0", "oracle"),
+        ("td3", "SMAArmEstimated-v0", "none"),
+        ("ppo_lstm", "SMAArm-v0", "angle"),
+    ],
 )
 def test_train_end_to_end_and_reload_gives_the_same_actions(tmp_path, algo, env_id, obs_wrapper):
     result = train(tiny_config(tmp_path, algo, env_id=env_id, obs_wrapper=obs_wrapper))
@@ -161,6 +182,18 @@ def test_train_end_to_end_and_reload_gives_the_same_actions(tmp_path, algo, env_
     np.testing.assert_array_equal(per_step, np.repeat(volts, 10))
     # a second load predicts the same
     np.testing.assert_array_equal(controller_volts(folder, seed=3, n_steps=120), per_step)
+
+
+def test_recurrent_policy_carries_its_state_and_forgets_it_at_reset(tmp_path):
+    """RecurrentPPO on the last angle and voltage: the controller's hidden state changes its
+    actions (a stateless replay acts otherwise), and `reset` starts the next episode afresh."""
+    folder = train(tiny_config(tmp_path, "ppo_lstm", obs_wrapper="angle")).out / "final"
+    controller = PolicyController.load(folder)
+    assert controller.recurrent and PolicySpec.read(folder).algo == "ppo_lstm"
+    episodes = [controller_volts_of(controller, seed=5, n_steps=60) for _ in range(2)]  # one controller
+    np.testing.assert_array_equal(episodes[0], episodes[1])
+    controller.recurrent = False  # the same network, its state dropped at every decision
+    assert not np.array_equal(controller_volts_of(controller, seed=5, n_steps=60), episodes[0])
 
 
 def test_same_seed_same_policy(tmp_path):

@@ -40,6 +40,8 @@ OBS_WRAPPERS = {
     "none": None,
     "oracle": (ORACLE_STATE, {}),
     "history": (ANGLE_HISTORY, {"length": 8}),
+    # the last measured angle and applied voltage only: for a recurrent policy, which keeps its own memory
+    "angle": (ANGLE_HISTORY, {"length": 1}),
     # the error integral (rad·s), integrand clipped to ±1°, integral to ±0.05 rad·s (anti-windup)
     "integral": (ERROR_INTEGRAL, {"limit_rad_s": 0.05, "error_clip_rad": 0.0175}),
 }

@@ -1,4 +1,4 @@
-"""``sma-gym train``: PPO, SAC or TD3 on an sma-gym env, with RL-Zoo hyperparameters.
+"""``sma-gym train``: PPO, SAC, TD3 or RecurrentPPO on an sma-gym env, with RL-Zoo hyperparameters.
 
 A run folder (``--out``) receives:
 
@@ -47,7 +47,7 @@ from training.rl_common import (
     save_policy,
 )
 
-HELP = "train PPO, SAC or TD3 on an sma-gym env (hyperparameters from training/hyperparams/<algo>.yml)"
+HELP = "train PPO, SAC, TD3 or RecurrentPPO on an sma-gym env (hyperparameters in training/hyperparams/)"
 DEFAULT_ENV_ID = "SMAArmEstimated-v0"
 EVAL_SEED_OFFSET = 1_000_003
 RUN_FILE = "run.json"  # every run folder holds it: what --force is allowed to clear
@@ -59,7 +59,8 @@ VEC_ENVS = ("native", "dummy")
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run. env_kwargs: keywords of the env id; obs_wrapper: "none", "oracle" (true
-    state), "history" (angle/voltage history) or "integral" (the error integral appended);
+    state), "history" (8 periods of angles and voltages), "angle" (the last angle and voltage, for
+    ``ppo_lstm``) or "integral" (the error integral appended);
     hyperparams: overrides of the YAML entry;
     n_timesteps: agent steps (None: the YAML's); eval_freq and checkpoint_freq: agent steps between
     evaluations / checkpoints; eval_episodes: episodes per evaluation; vec_env: the training envs,
@@ -356,12 +357,13 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
     """Train (or, with ``resume``, continue from the last checkpoint in ``config.out``; with
     ``force``, start afresh in a folder that holds an earlier run: see `prepare_folder`)."""
     import torch
-    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from controllers.policy import algorithm_class
+
     torch.set_num_threads(1)
-    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[config.algo]
-    off_policy = config.algo != "ppo"
+    algo_cls = algorithm_class(config.algo)
+    off_policy = config.algo in ("sac", "td3")
     zoo, chain = resolve(config)
     config = with_yaml_env_kwargs(config, zoo)
     check_algo_kwargs(algo_cls, zoo)
@@ -452,7 +454,9 @@ def _run_record(config: TrainConfig, zoo: ZooConfig, chain, total: int) -> dict[
 
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", choices=ALGOS, required=True, help="the SB3 algorithm")
+    parser.add_argument(
+        "--algo", choices=ALGOS, required=True, help="the algorithm (ppo_lstm: sb3-contrib's RecurrentPPO)"
+    )
     parser.add_argument("--env", default=DEFAULT_ENV_ID, help=f"registered env id (default {DEFAULT_ENV_ID})")
     parser.add_argument(
         "--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help="env keywords (values read as YAML)"
@@ -462,6 +466,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=sorted(OBS_WRAPPERS),
         default="none",
         help="observation variant: none (the env's), oracle (true state), history (angle/voltage history), "
+        "angle (the last angle and voltage, for ppo_lstm), "
         "integral (the env's plus the integral of θ_ref − θ, see training.rl_wrappers.ErrorIntegral)",
     )
     parser.add_argument(

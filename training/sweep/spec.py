@@ -53,7 +53,7 @@ TRAIN_KEYS = (
     "group_by",
     "metrics",
 )
-VARIANT_KEYS = ("env", "obs_wrapper", "env_kwargs")
+VARIANT_KEYS = ("env", "obs_wrapper", "env_kwargs", "algos")
 EVALUATION_KEYS = ("task", "seeds", "env_kwargs")
 
 
@@ -249,10 +249,12 @@ def _evaluate(section: Any) -> Section:
 
 
 def _variant(settings: dict, where: str) -> dict:
+    """env, obs_wrapper, env_kwargs and, if given, algos: this variant's algorithms in place of
+    the section's (e.g. ``ppo_lstm`` for a recurrent variant)."""
     import gymnasium as gym
 
     import sma_gym  # noqa: F401  (registers the env ids)
-    from training.rl_common import OBS_WRAPPERS
+    from training.rl_common import ALGOS, OBS_WRAPPERS
 
     _keys(settings, VARIANT_KEYS, where)
     env = settings.get("env", "SMAArmEstimated-v0")
@@ -261,7 +263,10 @@ def _variant(settings: dict, where: str) -> dict:
     wrapper = settings.get("obs_wrapper", "none")
     if wrapper not in OBS_WRAPPERS:
         _fail(f"{where}.obs_wrapper", wrapper, f"one of {', '.join(OBS_WRAPPERS)}")
-    return {"env": env.split(":")[-1], "obs_wrapper": wrapper, "env_kwargs": _env_kwargs(settings, where)}
+    variant = {"env": env.split(":")[-1], "obs_wrapper": wrapper, "env_kwargs": _env_kwargs(settings, where)}
+    if "algos" in settings:
+        variant["algos"] = _names(settings["algos"], f"{where}.algos", tuple(ALGOS))
+    return variant
 
 
 def _env_kwargs(table: Mapping[str, Any], where: str) -> dict:
@@ -312,7 +317,10 @@ def _train(section: Any) -> Section:
         budget[key] = _positive_int(section.get(key, default), f"{where}.{key}")
     evaluation = _evaluation(section.get("evaluation"), f"{where}.evaluation")
     cells = []
-    for algo, variant, box, hp, seed in itertools.product(algos, variants, boxes, hyper, seeds):
+    # algorithm-major; a variant that names its own algos is trained with those only
+    order = dict.fromkeys([*algos, *(a for v in variants.values() for a in v.get("algos", ()))])
+    pairs = [(a, v) for a in order for v, settings in variants.items() if a in settings.get("algos", algos)]
+    for (algo, variant), box, hp, seed in itertools.product(pairs, boxes, hyper, seeds):
         labels = {"algo": algo, "variant": variant, "randomize": box, "hyperparams": hp, "seed": seed}
         env_kwargs = dict(variants[variant]["env_kwargs"])
         if boxes[box]:
@@ -320,7 +328,7 @@ def _train(section: Any) -> Section:
         config = {
             **labels,
             **budget,
-            **variants[variant],
+            **{k: v for k, v in variants[variant].items() if k != "algos"},
             "env_kwargs": env_kwargs,
             "hyperparams": hyper[hp],
             "evaluation": evaluation,
