@@ -44,6 +44,7 @@ VARIANTS = {  # name -> (algorithm, None: --algo; env id; observation wrapper; d
     "lstm": ("ppo_lstm", "SMAArm-v0", "angle", "LSTM policy on the last measured angle + voltage"),
 }
 EVAL_SEEDS = (100, 101, 102, 103, 104)
+ALGO_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
 
 
 def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eval_freq: int = 20_000) -> dict:
@@ -109,7 +110,7 @@ def table(rows: list[dict], algo: str, n_timesteps: int, lqr: dict | None = None
             "–" if v == variant else f"{probability_of_improvement(-x, -y):.2f}" for v, y in rmse.items()
         ]
         lines.append(
-            f"| {variant}: {VARIANTS[variant][3]} | {(VARIANTS[variant][0] or algo).upper()} | {len(x)} | "
+            f"| {variant}: {VARIANTS[variant][3]} | {ALGO_NAMES[VARIANTS[variant][0] or algo]} | {len(x)} | "
             f"{iqm(x):.2f} [{low:.2f}, {high:.2f}] | {', '.join(f'{v:.2f}' for v in x)} | "
             f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
             + " | ".join(beats) + " |"

@@ -41,16 +41,21 @@ def study_row(variant: str, seed: int, rmse: float) -> dict:
     }  # fmt: skip
 
 
-def test_observability_table_is_the_mean_and_spread_over_seeds():
-    rows = [study_row("raw", 0, 1.0), study_row("raw", 1, 3.0), study_row("oracle", 0, 0.5)]
+def test_observability_table_is_the_iqm_and_the_probability_of_improvement():
+    rows = [study_row("raw", 0, 1.0), study_row("raw", 1, 3.0), study_row("raw", 2, 2.0)]
+    rows += [study_row("oracle", 0, 0.5), study_row("oracle", 1, 2.5), study_row("lstm", 0, 4.0)]
     lqr = {"rmse_deg": 2.5, "peak_T": 90.0, "over_temperature": 0, "mean_return": 123.4}
     lines = observability_study.table(rows, "ppo", 1000, lqr).splitlines()
-    row = {line.split(":")[0][2:]: line for line in lines if line.startswith("| ")}
-    # mean 2, sample std √2; peak the highest, over-T the sum, return and training time the means
-    assert row["raw"].endswith("| 2 | 2.00 ± 1.41 | 1.00, 3.00 | 81.0 | 1 | 150 | 15 |")
-    assert row["oracle"].endswith("| 1 | 0.50 | 0.50 | 80.0 | 0 | 100 | 10 |")
+    row = {line.split(":")[0][2:]: line.split(" | ")[1:] for line in lines if line.startswith("| ")}
+    assert lines[2].endswith("| P(lower than raw) | P(lower than oracle) | P(lower than lstm) |")
+    # fewer than 4 seeds: the IQM is the mean; peak T the highest, over-T the sum
+    assert row["raw"][:3] == ["PPO", "3", row["raw"][2]] and row["raw"][2].startswith("2.00 [")
+    assert row["raw"][3:] == ["1.00, 3.00, 2.00", "82.0", "3", "–", "0.33", "1.00 |"]
+    # oracle below raw in 4 of the 6 pairs (0.5 < 1, 2, 3; 2.5 < 3); the LSTM variant is RecurrentPPO
+    assert row["oracle"][6:] == ["0.67", "–", "1.00 |"]
+    assert row["lstm"][0] == "RecurrentPPO" and row["lstm"][6:] == ["0.00", "0.00", "– |"]
     assert "ekf_ui" not in row  # no runs, no row
-    assert lines[-1].endswith("on the EKF-UI estimate | – | 2.50 | – | 90.0 | 0 | 123 | – |")
+    assert lines[-1].split(" | ")[1:7] == ["–", "–", "2.50", "–", "90.0", "0"]  # the LQR reference
 
 
 def test_observability_study_reuses_finished_runs(tmp_path, monkeypatch, capsys):
@@ -70,9 +75,9 @@ def test_observability_study_reuses_finished_runs(tmp_path, monkeypatch, capsys)
     argv += ["--table", str(tmp_path / "t.md")]
     assert observability_study.main(argv) == 0
     assert (tmp_path / "runs.csv").read_text().splitlines()[1].startswith("raw,ppo,0,1000,10.0,1.0,")
-    assert "| 2.00 ± 1.41 |" in (tmp_path / "table.md").read_text()
+    assert "| 2.00 [1.00, 3.00] |" in (tmp_path / "table.md").read_text()
     assert (tmp_path / "t.md").read_text() == (tmp_path / "table.md").read_text()
-    assert "2.00 ± 1.41" in capsys.readouterr().out
+    assert "2.00 [1.00, 3.00]" in capsys.readouterr().out
 
 
 def test_observability_lqr_reference_stays_below_T_max():
