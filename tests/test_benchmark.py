@@ -164,6 +164,29 @@ def test_run_without_policies_prints_a_note(tmp_path, monkeypatch, capsys):
         benchmark.run(build_parser().parse_args([*argv[:3], "--controller", "rl-none"]))
 
 
+def test_policies_flag_benchmarks_the_policies_of_another_folder(tmp_path, capsys):
+    """--policies DIR: DIR/<name>/ is rl-<name>, in the table and in the robustness study (whose
+    worker processes find it too); a missing folder is refused by name."""
+    import shutil
+
+    pytest.importorskip("stable_baselines3")
+    from training import benchmark
+    from training.cli import UsageError, build_parser
+
+    shutil.copytree(benchmark.POLICY_DIR / "td3_integral_ekfui", tmp_path / "mine" / "candidate")
+    argv = ["benchmark", "--scenario", "step-up", "--scale", "0.1", "--no-plots", "--policies"]
+    mine = [*argv, str(tmp_path / "mine"), "--controller"]
+    args = build_parser().parse_args([*mine, "rl-candidate,pid", "--jobs", "1", "--out", str(tmp_path / "o")])
+    assert benchmark.run(args) == 0
+    assert "| step-up | rl-candidate |" in capsys.readouterr().out
+    assert f"--policies {tmp_path / 'mine'}" in (tmp_path / "o" / "results.md").read_text()
+    study = [*mine, "rl-candidate", "--robustness", "2", "--jobs", "2", "--out", str(tmp_path / "r")]
+    assert benchmark.run(build_parser().parse_args(study)) == 0
+    assert "| rl-candidate |" in (tmp_path / "r" / "robustness.md").read_text()
+    with pytest.raises(UsageError, match=r"--policies .*nowhere: no such folder"):
+        benchmark.run(build_parser().parse_args([*argv, str(tmp_path / "nowhere")]))
+
+
 @pytest.mark.slow
 def test_full_suite_every_classic_controller_bounded_and_below_T_max():
     """The benchmark's safety figure on the whole default suite (≈ 30 s on 2 cores)."""

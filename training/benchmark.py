@@ -42,14 +42,17 @@ WORST_BOUNDED_DEG = 45.0  # |θ − θ_ref| beyond this counts as "unbounded" (t
 
 @dataclass(frozen=True)
 class Job:
-    """One benchmark run: controller name, scenario name, seed, time scale of the scenario, and
-    ``plant``: (field, value) overrides of the scenario's plant (the robustness study's draws)."""
+    """One benchmark run: controller name, scenario name, seed, time scale of the scenario,
+    ``plant``: (field, value) overrides of the scenario's plant (the robustness study's draws),
+    and ``policies``: the folder whose saved policies the ``rl-<name>`` controllers name (None:
+    ``POLICY_DIR``)."""
 
     controller: str
     scenario: str
     seed: int = 0
     scale: float = 1.0
     plant: tuple[tuple[str, float], ...] = ()
+    policies: str | None = None
 
 
 def nominal_params():
@@ -112,14 +115,16 @@ def rl_available() -> str | None:
     return None
 
 
-def build_controller(name: str, scenario):
-    """(controller, env) for a job: the controller designed on the nominal model."""
+def build_controller(name: str, scenario, policies: str | Path | None = None):
+    """(controller, env) for a job: the controller designed on the nominal model, or the saved
+    policy ``rl-<name>`` of the folder ``policies`` (None: ``POLICY_DIR``)."""
     import controllers
 
     if name.startswith(RL_PREFIX):
-        folder = policy_folders().get(name)
+        root = POLICY_DIR if policies is None else Path(policies)
+        folder = policy_folders(root).get(name)
         if folder is None:
-            raise ValueError(f"no saved policy {name!r} under {POLICY_DIR}")
+            raise ValueError(f"no saved policy {name!r} under {root}")
         import torch
 
         torch.set_num_threads(1)
@@ -206,7 +211,7 @@ def status(m: dict) -> str:
 
 def _run_job(job: Job):
     scenario = job_scenario(job)
-    return timed_run(job, scenario, *build_controller(job.controller, scenario))
+    return timed_run(job, scenario, *build_controller(job.controller, scenario, job.policies))
 
 
 def run_benchmark(jobs, workers: int = 2, progress=print, run_job=_run_job):
@@ -378,6 +383,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Monte Carlo instead: every controller on N plants drawn ±20 %% around the nominal one, on one "
         "scenario (default staircase); writes robustness.md/.csv/.json/.png",
     )  # fmt: skip
+    parser.add_argument(
+        "--policies", metavar="DIR",
+        help="folder of saved policies (DIR/<name>/policy.json, benchmarked as rl-<name>; default "
+        "training/policies; a sma-gym train run folder gives rl-best and rl-final)",
+    )  # fmt: skip
     add_out_argument(parser, "results/benchmark")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--no-plots", action="store_true", help="skip the per-scenario plots")
@@ -390,6 +400,7 @@ def command_line(args: argparse.Namespace) -> str:
     for flag, value, default in (
         ("--scenario", args.scenario, None),
         ("--controller", args.controller, None),
+        ("--policies", getattr(args, "policies", None), None),
         ("--out", str(args.out), "results/benchmark"),
         ("--seed", args.seed, 0),
         ("--jobs", args.jobs, 2),
@@ -407,27 +418,31 @@ def run(args: argparse.Namespace) -> int:
 
     if args.jobs < 1:
         raise UsageError(f"--jobs must be an integer >= 1, got {args.jobs}")
+    given = getattr(args, "policies", None)
+    root = POLICY_DIR if given is None else Path(given)
+    if given is not None and not root.is_dir():
+        raise UsageError(f"--policies {given}: no such folder (expected a folder of saved policies)")
     robustness = getattr(args, "robustness", None)
     if robustness:
         from training import robustness as study
 
         scenario = args.scenario or study.DEFAULT_SCENARIO
-        known = list(CLASSIC) + list(policy_folders())
+        known = list(CLASSIC) + list(policy_folders(root))
         picked = list(CLASSIC) if args.controller is None else names(args.controller, known, "controller")
         return study.run(args, picked, names(scenario, scenario_names(), "scenario"))
     scenarios = names(args.scenario, scenario_names(), "scenario")
     known = list(CLASSIC)
     if not args.no_rl:
-        policies = policy_folders()
+        policies = policy_folders(root)
         reason = rl_available() if policies else None
         if not policies:
-            print(f"note: no saved RL policies under {POLICY_DIR}; benchmarking the classic controllers")
+            print(f"note: no saved RL policies under {root}; benchmarking the classic controllers")
         elif reason:
             print(f"note: skipping {len(policies)} RL policies: {reason}")
         else:
             known += list(policies)
     controllers_ = names(args.controller, known, "controller")
-    jobs = [Job(c, s, args.seed, args.scale) for s in scenarios for c in controllers_]
+    jobs = [Job(c, s, args.seed, args.scale, policies=given) for s in scenarios for c in controllers_]
     print(
         f"sma-gym benchmark: {len(controllers_)} controllers × {len(scenarios)} scenarios, "
         f"{args.jobs} processes"

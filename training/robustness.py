@@ -83,11 +83,12 @@ def run_metrics_only(job):
 
 
 def run_study(controllers, plants, scenario: str = DEFAULT_SCENARIO, seed: int = 0, scale: float = 1.0,
-              workers: int = 2, progress=print):  # fmt: skip
-    """Every controller on every plant of ``plants`` (overrides), on ``workers`` processes.
-    Returns {controller: [metrics per plant]} in the order of ``plants``; equal to a serial run."""
+              workers: int = 2, progress=print, policies: str | None = None):  # fmt: skip
+    """Every controller on every plant of ``plants`` (overrides), on ``workers`` processes; the
+    ``rl-<name>`` ones from the folder ``policies`` (None: the shipped ones). Returns
+    {controller: [metrics per plant]} in the order of ``plants``; equal to a serial run."""
     jobs = [
-        benchmark.Job(c, scenario, seed, scale, tuple(sorted(plant.items())))
+        benchmark.Job(c, scenario, seed, scale, tuple(sorted(plant.items())), policies)
         for plant in plants
         for c in controllers
     ]
@@ -199,7 +200,10 @@ def run(args, controllers: list[str], scenarios: list[str]) -> int:
         f"plants on {scenario}, {args.jobs} processes"
     )
     t0 = time.perf_counter()
-    by_controller = run_study(controllers, plants, scenario, args.seed, args.scale, args.jobs)
+    policies = getattr(args, "policies", None)
+    by_controller = run_study(
+        controllers, plants, scenario, args.seed, args.scale, args.jobs, policies=policies
+    )
     wall = time.perf_counter() - t0
     about = {
         "command": benchmark.command_line(args),
