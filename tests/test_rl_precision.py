@@ -31,6 +31,16 @@ def test_tolerance_bonus_pays_inside_the_band_only():
     assert inside == 0.5 and outside == 0.0
 
 
+def test_hot_side_errors_count_the_factor_times_their_size():
+    """θ past θ_ref (e > 0) with factor 2 scores as an error twice as large; the cold side as it is."""
+    hot = precision_terms(0.3 * DEG, **TERMS, hot_side_factor=2.0)
+    assert hot == precision_terms(-0.6 * DEG, **TERMS) and hot[0] == 0.0  # out of the ±0.5° band
+    assert precision_terms(-0.3 * DEG, **TERMS, hot_side_factor=2.0) == precision_terms(-0.3 * DEG, **TERMS)
+    for bad in (0.5, math.inf, True):
+        with pytest.raises(ValueError, match="hot_side_factor must be a finite number >= 1"):
+            PrecisionReward(gym_make("SMAArm-v0"), hot_side_factor=bad)
+
+
 def test_log_term_is_bounded_positive_and_steepest_near_zero():
     values = [precision_terms(e * DEG, **TERMS)[1] for e in (0.0, 0.25, 0.5, 1.0, 2.0, 10.0, 30.0)]
     assert values[0] == pytest.approx(0.5) and values[-2] == 0.0 and values[-1] == 0.0

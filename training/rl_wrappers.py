@@ -150,16 +150,19 @@ class ErrorIntegral(gym.Wrapper):
 
 def precision_terms(
     error_rad: float, bonus: float, tolerance_deg: float, log_weight: float, log_scale_deg: float,
-    log_cap_deg: float,
+    log_cap_deg: float, hot_side_factor: float = 1.0,
 ) -> tuple[float, float]:  # fmt: skip
-    """(tolerance bonus, log-shaped term) of one control period for the angle error ``error_rad``.
+    """(tolerance bonus, log-shaped term) of one control period for the angle error ``error_rad``
+    = θ − θ_ref (rad).
 
     bonus · [|e| ≤ tolerance] and log_weight · (1 − min(ln(1 + |e|/e₀) / ln(1 + e_cap/e₀), 1)),
     e₀ = log_scale_deg, e_cap = log_cap_deg (both °). Both are ≥ 0, so ending early never pays;
     the log term's slope at |e| → 0 is log_weight / (e₀ ln(1 + e_cap/e₀)) per degree, steep where
-    the env's linear term (its full scale ≈ 14°) hardly changes.
+    the env's linear term (its full scale ≈ 14°) hardly changes. An error on the hot side (θ >
+    θ_ref: the wire heated past the reference, which only its slow cooling can undo) counts
+    ``hot_side_factor`` (≥ 1) times its size in both terms.
     """
-    e_deg = abs(error_rad) / RAD_PER_DEG
+    e_deg = abs(error_rad) / RAD_PER_DEG * (hot_side_factor if error_rad > 0.0 else 1.0)
     inside = bonus if e_deg <= tolerance_deg else 0.0
     shaped = math.log1p(e_deg / log_scale_deg) / math.log1p(log_cap_deg / log_scale_deg)
     return inside, log_weight * (1.0 - min(shaped, 1.0))
@@ -168,15 +171,19 @@ def precision_terms(
 class PrecisionReward(gym.Wrapper):
     """The env's reward plus `precision_terms` of the true angle error θ − θ_ref (``info["state"]``,
     ``info["reference"]``) after the step: a ``bonus`` inside ±``tolerance_deg`` and a log-shaped
-    error term. Put it innermost (inside `ActionRepeat`), so each control period adds its terms.
-    ``info["reward_terms"]`` holds the env's reward and the two added terms of the step.
+    error term, an error on the hot side weighted by ``hot_side_factor``. Put it innermost (inside
+    `ActionRepeat`), so each control period adds its terms. ``info["reward_terms"]`` holds the
+    env's reward and the two added terms of the step.
     """
 
     def __init__(
         self, env: gym.Env, bonus: float = 0.5, tolerance_deg: float = 0.5, log_weight: float = 0.5,
-        log_scale_deg: float = 0.5, log_cap_deg: float = 10.0,
+        log_scale_deg: float = 0.5, log_cap_deg: float = 10.0, hot_side_factor: float = 1.0,
     ) -> None:  # fmt: skip
         super().__init__(env)
+        factor = hot_side_factor
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not 1.0 <= factor < math.inf:
+            raise ValueError(f"PrecisionReward hot_side_factor must be a finite number >= 1, got {factor!r}")
         weights = {"bonus": bonus, "log_weight": log_weight}  # >= 0
         scales = {"tolerance_deg": tolerance_deg, "log_scale_deg": log_scale_deg, "log_cap_deg": log_cap_deg}
         for name, value in {**weights, **scales}.items():
@@ -184,7 +191,8 @@ class PrecisionReward(gym.Wrapper):
             if not number or value < 0.0 or (name in scales and value == 0.0):
                 bound = ">= 0" if name in weights else "> 0"
                 raise ValueError(f"PrecisionReward {name} must be a finite number {bound}, got {value!r}")
-        self.terms = tuple(float(v) for v in (bonus, tolerance_deg, log_weight, log_scale_deg, log_cap_deg))
+        terms = (bonus, tolerance_deg, log_weight, log_scale_deg, log_cap_deg, hot_side_factor)
+        self.terms = tuple(float(v) for v in terms)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
