@@ -113,7 +113,8 @@ def table(rows: list[dict], algo: str, n_timesteps: int, lqr: dict | None = None
             f"| {variant}: {VARIANTS[variant][3]} | {ALGO_NAMES[VARIANTS[variant][0] or algo]} | {len(x)} | "
             f"{iqm(x):.2f} [{low:.2f}, {high:.2f}] | {', '.join(f'{v:.2f}' for v in x)} | "
             f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
-            + " | ".join(beats) + " |"
+            + " | ".join(beats)
+            + " |"
         )
     if lqr is not None:
         lines.append(
