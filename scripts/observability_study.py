@@ -177,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
         csvs = {v: [args.out / f"{v}-s{s}" / "evaluations.csv" for s in args.seeds] for v in args.variants}
         groups = {v: [p for p in paths if p.is_file()] for v, paths in csvs.items()}
         groups = {v: p for v, p in groups.items() if p}
-        title = "raw angle history vs EKF-UI estimate vs true state vs LSTM on the angle"
+        short = {"raw": "raw history", "ekf_ui": "EKF-UI estimate", "oracle": "true state", "lstm": "LSTM"}
+        title = f"{ALGO_NAMES[args.algo]}: " + " vs ".join(short[v] for v in groups)
         plot_learning_bands(groups, args.plot, "timesteps", title)
         wall = args.plot.with_name(f"{args.plot.stem}_wall{args.plot.suffix}")
         plot_learning_bands(groups, wall, "wall_seconds", title)
