@@ -311,9 +311,11 @@ class PolicyController:
         wrappers: Sequence[tuple[str, Mapping[str, Any]]] = (),
         voltage_range: tuple[float, float] | None = None,
         spec: PolicySpec | None = None,
-        recurrent: bool = False,
+        recurrent: bool | None = None,
     ) -> None:
         self.model = model
+        if recurrent is None:  # sb3-contrib's recurrent policies give the shape of their state
+            recurrent = getattr(getattr(model, "policy", None), "lstm_hidden_state_shape", None) is not None
         self.recurrent = bool(recurrent)
         self._hidden: Any = None
         self.vecnormalize = vecnormalize
@@ -385,7 +387,7 @@ class PolicyController:
             wrappers=spec.wrappers,
             voltage_range=spec.voltage_range,
             spec=spec,
-            recurrent=spec.algo in RECURRENT_ALGOS,
+            recurrent=spec.algo in RECURRENT_ALGOS,  # the spec says, whatever the model looks like
         )
 
     @property

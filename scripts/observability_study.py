@@ -37,11 +37,11 @@ from sma_gym._io import write_text
 from training.evaluate import evaluate_folder, summarize_episode
 from training.train import TrainConfig, train
 
-VARIANTS = {  # name -> (algorithm, None: --algo; env id; observation wrapper; description)
-    "raw": (None, "SMAArm-v0", "history", "measured angle + voltage history (8 × 0.1 s)"),
-    "ekf_ui": (None, "SMAArmEstimated-v0", "none", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
-    "oracle": (None, "SMAArm-v0", "oracle", "true state [θ, ω, T, σ, ξ] from info"),
-    "lstm": ("ppo_lstm", "SMAArm-v0", "angle", "LSTM policy on the last measured angle + voltage"),
+VARIANTS = {  # name -> (algorithm, None: --algo; env id; observation wrapper; short name; description)
+    "raw": (None, "SMAArm-v0", "history", "raw history", "measured angle + voltage history (8 × 0.1 s)"),
+    "ekf_ui": (None, "SMAArmEstimated-v0", "none", "EKF-UI estimate", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
+    "oracle": (None, "SMAArm-v0", "oracle", "true state", "true state [θ, ω, T, σ, ξ] from info"),
+    "lstm": ("ppo_lstm", "SMAArm-v0", "angle", "LSTM", "LSTM policy on the last measured angle + voltage"),
 }
 EVAL_SEEDS = (100, 101, 102, 103, 104)
 ALGO_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
@@ -49,7 +49,7 @@ ALGO_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPP
 
 def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eval_freq: int = 20_000) -> dict:
     """Train (or reuse) one run and evaluate its best policy on the held-out episodes."""
-    own_algo, env_id, wrapper, _ = VARIANTS[variant]
+    own_algo, env_id, wrapper, _, _ = VARIANTS[variant]
     algo = own_algo or algo
     folder = out / f"{variant}-s{seed}"
     record = folder / "study.json"
@@ -88,7 +88,7 @@ def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eva
     return row
 
 
-def table(rows: list[dict], algo: str, n_timesteps: int, lqr: dict | None = None) -> str:
+def table(rows: list[dict], n_timesteps: int, lqr: dict | None = None) -> str:
     """Markdown: per variant the IQM [95 % stratified bootstrap CI] of the RMSE over seeds, the
     seeds' values, and P(lower RMSE than v): that a run of the row beats a run of variant v."""
     from training.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
@@ -110,7 +110,7 @@ def table(rows: list[dict], algo: str, n_timesteps: int, lqr: dict | None = None
             "–" if v == variant else f"{probability_of_improvement(-x, -y):.2f}" for v, y in rmse.items()
         ]
         lines.append(
-            f"| {variant}: {VARIANTS[variant][3]} | {ALGO_NAMES[VARIANTS[variant][0] or algo]} | {len(x)} | "
+            f"| {variant}: {VARIANTS[variant][4]} | {ALGO_NAMES[sel[0]['algo']]} | {len(x)} | "
             f"{iqm(x):.2f} [{low:.2f}, {high:.2f}] | {', '.join(f'{v:.2f}' for v in x)} | "
             f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
             + " | ".join(beats)
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     keys = list(rows[0])
     csv = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
     write_text(args.out / "runs.csv", "\n".join(csv) + "\n")
-    md = table(rows, args.algo, args.n_timesteps, lqr_reference())
+    md = table(rows, args.n_timesteps, lqr_reference())
     write_text(args.out / "table.md", md)
     if args.table is not None:
         write_text(args.table, md)
@@ -177,8 +177,10 @@ def main(argv: list[str] | None = None) -> int:
         csvs = {v: [args.out / f"{v}-s{s}" / "evaluations.csv" for s in args.seeds] for v in args.variants}
         groups = {v: [p for p in paths if p.is_file()] for v, paths in csvs.items()}
         groups = {v: p for v, p in groups.items() if p}
-        short = {"raw": "raw history", "ekf_ui": "EKF-UI estimate", "oracle": "true state", "lstm": "LSTM"}
-        title = f"{ALGO_NAMES[args.algo]}: " + " vs ".join(short[v] for v in groups)
+        by_algo: dict[str, list[str]] = {}
+        for v in groups:
+            by_algo.setdefault(ALGO_NAMES[VARIANTS[v][0] or args.algo], []).append(VARIANTS[v][3])
+        title = "; ".join(f"{a}: {', '.join(names)}" for a, names in by_algo.items())
         plot_learning_bands(groups, args.plot, "timesteps", title)
         wall = args.plot.with_name(f"{args.plot.stem}_wall{args.plot.suffix}")
         plot_learning_bands(groups, wall, "wall_seconds", title)

@@ -33,9 +33,9 @@ def test_tune_observer_score_by_hand():
     assert kw == {"Q": (1e-10, 1e-4, 1e-10, 1e8, 1e-3)}
 
 
-def study_row(variant: str, seed: int, rmse: float) -> dict:
+def study_row(variant: str, seed: int, rmse: float, algo: str = "ppo") -> dict:
     return {
-        "variant": variant, "algo": "ppo", "seed": seed, "timesteps": 1000,
+        "variant": variant, "algo": algo, "seed": seed, "timesteps": 1000,
         "train_seconds": 10.0 * (seed + 1), "rmse_deg": rmse, "peak_T": 80.0 + seed,
         "over_temperature": seed, "mean_return": 100.0 * (seed + 1),
     }  # fmt: skip
@@ -43,13 +43,17 @@ def study_row(variant: str, seed: int, rmse: float) -> dict:
 
 def test_observability_table_is_the_iqm_and_the_probability_of_improvement():
     rows = [study_row("raw", 0, 1.0), study_row("raw", 1, 3.0), study_row("raw", 2, 2.0)]
-    rows += [study_row("oracle", 0, 0.5), study_row("oracle", 1, 2.5), study_row("lstm", 0, 4.0)]
+    rows += [study_row("oracle", 0, 0.5), study_row("oracle", 1, 2.5), study_row("lstm", 0, 4.0, "ppo_lstm")]
     lqr = {"rmse_deg": 2.5, "peak_T": 90.0, "over_temperature": 0, "mean_return": 123.4}
-    lines = observability_study.table(rows, "ppo", 1000, lqr).splitlines()
+    lines = observability_study.table(rows, 1000, lqr).splitlines()
     row = {line.split(":")[0][2:]: line.split(" | ")[1:] for line in lines if line.startswith("| ")}
     assert lines[2].endswith("| P(lower than raw) | P(lower than oracle) | P(lower than lstm) |")
     # fewer than 4 seeds: the IQM is the mean; peak T the highest, over-T the sum
-    assert row["raw"][:3] == ["PPO", "3", row["raw"][2]] and row["raw"][2].startswith("2.00 [")
+    from training.stats import stratified_bootstrap_ci
+
+    low, high = stratified_bootstrap_ci([1.0, 3.0, 2.0], seed=0)
+    assert 1.0 <= low < 2.0 < high <= 3.0
+    assert row["raw"][:3] == ["PPO", "3", f"2.00 [{low:.2f}, {high:.2f}]"]
     assert row["raw"][3:] == ["1.00, 3.00, 2.00", "82.0", "3", "–", "0.33", "1.00 |"]
     # oracle below raw in 4 of the 6 pairs (0.5 < 1, 2, 3; 2.5 < 3); the LSTM variant is RecurrentPPO
     assert row["oracle"][6:] == ["0.67", "–", "1.00 |"]

@@ -184,6 +184,39 @@ def test_train_end_to_end_and_reload_gives_the_same_actions(tmp_path, algo, env_
     np.testing.assert_array_equal(controller_volts(folder, seed=3, n_steps=120), per_step)
 
 
+class RecordingRecurrentModel:
+    """A recurrent model's interface (sb3-contrib's): predict takes and returns a state; the state
+    it returns counts the calls, and every call is recorded."""
+
+    class policy:  # what PolicyController looks for
+        lstm_hidden_state_shape = (1, 1, 4)
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        self.calls.append((obs.shape, state, episode_start.tolist(), deterministic))
+        return np.array([[1.5]], dtype=np.float32), (len(self.calls),)
+
+
+def test_recurrent_state_is_passed_back_at_each_decision_and_cleared_by_reset():
+    model = RecordingRecurrentModel()
+    controller = PolicyController(model, wrappers=[("training.rl_wrappers.ActionRepeat", {"repeat": 2})])
+    assert controller.recurrent  # found from the model's policy
+    obs, info = np.zeros(2, dtype=np.float32), {}
+    volts = [controller.act(obs, info)[0] for _ in range(5)]  # decisions at calls 1, 3 and 5
+    controller.reset()
+    controller.act(obs, info)
+    assert volts == [1.5] * 5
+    assert model.calls == [
+        ((1, 2), None, [True], True),  # a batch of one, a fresh state, the episode's start
+        ((1, 2), (1,), [False], True),  # the state the last call returned
+        ((1, 2), (2,), [False], True),
+        ((1, 2), None, [True], True),  # after reset
+    ]
+    assert not PolicyController(object(), recurrent=None).recurrent  # a model without that policy
+
+
 def test_recurrent_policy_carries_its_state_and_forgets_it_at_reset(tmp_path):
     """RecurrentPPO on the last angle and voltage: the controller's hidden state changes its
     actions (a stateless replay acts otherwise), and `reset` starts the next episode afresh."""

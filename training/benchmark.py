@@ -376,7 +376,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(parser)
     parser.add_argument(
         "--controller", "--controllers", dest="controller",
-        help="comma-separated controllers (default: all, RL policies too; --robustness: the classic ones)",
+        help="comma-separated controllers (default: all, RL policies too; --robustness: the classic "
+        "ones and those of --policies)",
     )  # fmt: skip
     parser.add_argument(
         "--robustness", type=positive_int, metavar="N",
@@ -386,7 +387,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policies", metavar="DIR",
         help="folder of saved policies (DIR/<name>/policy.json, benchmarked as rl-<name>; default "
-        "training/policies; a sma-gym train run folder gives rl-best and rl-final)",
+        "training/policies; a sma-gym train run folder gives rl-best and rl-final); with --robustness "
+        "they join the default controllers",
     )  # fmt: skip
     add_out_argument(parser, "results/benchmark")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
@@ -422,13 +424,16 @@ def run(args: argparse.Namespace) -> int:
     root = POLICY_DIR if given is None else Path(given)
     if given is not None and not root.is_dir():
         raise UsageError(f"--policies {given}: no such folder (expected a folder of saved policies)")
+    if given is not None and args.no_rl:
+        raise UsageError(f"--policies {given} names saved policies and --no-rl skips them: give one of them")
     robustness = getattr(args, "robustness", None)
     if robustness:
         from training import robustness as study
 
         scenario = args.scenario or study.DEFAULT_SCENARIO
         known = list(CLASSIC) + list(policy_folders(root))
-        picked = list(CLASSIC) if args.controller is None else names(args.controller, known, "controller")
+        default = known if given is not None else list(CLASSIC)  # the shipped policies only if named
+        picked = default if args.controller is None else names(args.controller, known, "controller")
         return study.run(args, picked, names(scenario, scenario_names(), "scenario"))
     scenarios = names(args.scenario, scenario_names(), "scenario")
     known = list(CLASSIC)
