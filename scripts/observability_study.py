@@ -1,10 +1,11 @@
-"""What the EKF-UI observer buys an RL agent: one budget, four observations, IQMs over seeds.
+"""What the EKF-UI observer buys an RL agent: one budget, five observations, IQMs over seeds.
 
 Variants (all on the same plant, reward and staircase task):
 
 - ``raw``: ``SMAArm-v0`` with an `AngleHistory` of 8 agent periods (measured angles and the
   voltages applied), i.e. what an agent without an observer can see;
 - ``ekf_ui``: ``SMAArmEstimated-v0``, the EKF-UI estimate ``[θ̂, ω̂, T̂, σ̂, d̂, θ_ref]``;
+- ``ekf``: the same env with ``observer="ekf"``, the EKF without the unknown input (no d̂);
 - ``oracle``: ``SMAArm-v0`` with `OracleState`, the true ``[θ, ω, T, σ, ξ, θ_ref]``;
 - ``lstm``: RecurrentPPO (``ppo_lstm``, always) on ``SMAArm-v0`` with the last measured angle and
   applied voltage only: does a policy's own memory replace the observer?
@@ -27,6 +28,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,11 +39,33 @@ from sma_gym._io import write_text
 from training.evaluate import evaluate_folder, summarize_episode
 from training.train import TrainConfig, train
 
-VARIANTS = {  # name -> (algorithm, None: --algo; env id; observation wrapper; short name; description)
-    "raw": (None, "SMAArm-v0", "history", "raw history", "measured angle + voltage history (8 × 0.1 s)"),
-    "ekf_ui": (None, "SMAArmEstimated-v0", "none", "EKF-UI estimate", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
-    "oracle": (None, "SMAArm-v0", "oracle", "true state", "true state [θ, ω, T, σ, ξ] from info"),
-    "lstm": ("ppo_lstm", "SMAArm-v0", "angle", "LSTM", "LSTM policy on the last measured angle + voltage"),
+
+class Variant(NamedTuple):
+    algo: str | None  # None: the study's --algo
+    env_id: str
+    obs_wrapper: str
+    env_kwargs: dict
+    short: str  # in figure titles
+    description: str  # in the table
+
+
+VARIANTS = {
+    "raw": Variant(
+        None, "SMAArm-v0", "history", {}, "raw history", "measured angle + voltage history (8 × 0.1 s)"
+    ),
+    "ekf_ui": Variant(None, "SMAArmEstimated-v0", "none", {}, "EKF-UI", "EKF-UI estimate [θ̂, ω̂, T̂, σ̂, d̂]"),
+    "ekf": Variant(
+        None,
+        "SMAArmEstimated-v0",
+        "none",
+        {"observer": "ekf"},
+        "EKF",
+        "EKF estimate, no unknown input [θ̂, ω̂, T̂, σ̂] (d̂ = 0)",
+    ),
+    "oracle": Variant(None, "SMAArm-v0", "oracle", {}, "true state", "true state [θ, ω, T, σ, ξ] from info"),
+    "lstm": Variant(
+        "ppo_lstm", "SMAArm-v0", "angle", {}, "LSTM", "LSTM policy on the last measured angle + voltage"
+    ),
 }
 EVAL_SEEDS = (100, 101, 102, 103, 104)
 ALGO_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
@@ -49,8 +73,8 @@ ALGO_NAMES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPP
 
 def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eval_freq: int = 20_000) -> dict:
     """Train (or reuse) one run and evaluate its best policy on the held-out episodes."""
-    own_algo, env_id, wrapper, _, _ = VARIANTS[variant]
-    algo = own_algo or algo
+    spec = VARIANTS[variant]
+    algo = spec.algo or algo
     folder = out / f"{variant}-s{seed}"
     record = folder / "study.json"
     if record.is_file():
@@ -58,8 +82,9 @@ def run_one(variant: str, algo: str, seed: int, n_timesteps: int, out: Path, eva
     config = TrainConfig(
         algo=algo,
         out=folder,
-        env_id=env_id,
-        obs_wrapper=wrapper,
+        env_id=spec.env_id,
+        env_kwargs=spec.env_kwargs,
+        obs_wrapper=spec.obs_wrapper,
         n_timesteps=n_timesteps,
         seed=seed,
         eval_freq=eval_freq,
@@ -110,7 +135,7 @@ def table(rows: list[dict], n_timesteps: int, lqr: dict | None = None) -> str:
             "–" if v == variant else f"{probability_of_improvement(-x, -y):.2f}" for v, y in rmse.items()
         ]
         lines.append(
-            f"| {variant}: {VARIANTS[variant][4]} | {ALGO_NAMES[sel[0]['algo']]} | {len(x)} | "
+            f"| {variant}: {VARIANTS[variant].description} | {ALGO_NAMES[sel[0]['algo']]} | {len(x)} | "
             f"{iqm(x):.2f} [{low:.2f}, {high:.2f}] | {', '.join(f'{v:.2f}' for v in x)} | "
             f"{max(r['peak_T'] for r in sel):.1f} | {sum(r['over_temperature'] for r in sel)} | "
             + " | ".join(beats)
@@ -179,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         groups = {v: p for v, p in groups.items() if p}
         by_algo: dict[str, list[str]] = {}
         for v in groups:
-            by_algo.setdefault(ALGO_NAMES[VARIANTS[v][0] or args.algo], []).append(VARIANTS[v][3])
+            by_algo.setdefault(ALGO_NAMES[VARIANTS[v].algo or args.algo], []).append(VARIANTS[v].short)
         title = "; ".join(f"{a}: {', '.join(names)}" for a, names in by_algo.items())
         plot_learning_bands(groups, args.plot, "timesteps", title)
         wall = args.plot.with_name(f"{args.plot.stem}_wall{args.plot.suffix}")
