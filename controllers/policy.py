@@ -26,6 +26,7 @@ __all__ = [
     "POLICY_FILE",
     "ErrorIntegrator",
     "HistoryBuffer",
+    "PIDResidual",
     "PolicyController",
     "PolicySpec",
     "make_env",
@@ -42,8 +43,9 @@ ACTION_REPEAT = "training.rl_wrappers.ActionRepeat"
 ORACLE_STATE = "training.rl_wrappers.OracleState"
 ANGLE_HISTORY = "training.rl_wrappers.AngleHistory"
 ERROR_INTEGRAL = "training.rl_wrappers.ErrorIntegral"
+RESIDUAL_PID = "training.rl_wrappers.ResidualPID"
 RESCALE_ACTION = "gymnasium.wrappers.RescaleAction"
-KNOWN_WRAPPERS = (ACTION_REPEAT, ORACLE_STATE, ANGLE_HISTORY, ERROR_INTEGRAL, RESCALE_ACTION)
+KNOWN_WRAPPERS = (ACTION_REPEAT, ORACLE_STATE, ANGLE_HISTORY, ERROR_INTEGRAL, RESIDUAL_PID, RESCALE_ACTION)
 INTEGRAL_OUTSIDE_HISTORY = (
     f"{ERROR_INTEGRAL} reads the angle at the observation's start: put it inside AngleHistory"
 )
@@ -117,10 +119,10 @@ class HistoryBuffer:
         return np.array([*self._angles, *self._volts, obs[-1]], dtype=np.float32)
 
 
-def _positive_number(name: str, value: Any) -> float:
+def _positive_number(name: str, value: Any, owner: str = "ErrorIntegral") -> float:
     number = not isinstance(value, bool) and isinstance(value, (int, float, np.floating, np.integer))
     if not number or not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"ErrorIntegral {name} must be a finite number > 0, got {value!r}")
+        raise ValueError(f"{owner} {name} must be a finite number > 0, got {value!r}")
     return float(value)
 
 
@@ -182,6 +184,43 @@ class ErrorIntegrator:
 
     def _vector(self, observation: np.ndarray) -> np.ndarray:
         return np.append(np.asarray(observation, dtype=np.float32), np.float32(self.value))
+
+
+class PIDResidual:
+    """The voltage of a policy that acts as a residual on a PID: clip(PID(observation, info) +
+    clip(r, ±residual_V), 0, V_max) (V), with `controllers.PID` of gains ``kp``, ``ki``, ``kd``
+    (its defaults: the benchmark's ``pid``) at the control period ``dt_s`` (s). The PID reads the
+    plant-rate env's observation and info, as it does as a controller; `reset` clears it.
+    """
+
+    KEYWORDS = ("residual_V", "kp", "ki", "kd")
+
+    def __init__(
+        self, dt_s: float, v_max: float, residual_V: float = 1.0, kp: float = 20.0, ki: float = 3.0,
+        kd: float = 3.0,
+    ) -> None:  # fmt: skip
+        from controllers.pid import PID
+
+        self.residual_V = _positive_number("residual_V", residual_V, "ResidualPID")
+        self.v_max = float(v_max)
+        self.pid = PID(kp, ki, kd, dt_s, v_max=v_max)
+
+    @classmethod
+    def of(cls, kwargs: Mapping[str, Any], dt_s: float, v_max: float) -> PIDResidual:
+        """From a wrapper chain's keywords, refusing unknown ones by name."""
+        unknown = sorted(set(kwargs) - set(cls.KEYWORDS))
+        if unknown:
+            raise ValueError(f"ResidualPID keyword(s) {unknown} unknown; expected some of {cls.KEYWORDS}")
+        return cls(dt_s, v_max, **kwargs)
+
+    def reset(self) -> None:
+        self.pid.reset()
+
+    def volts(self, observation: np.ndarray, info: Mapping[str, Any], residual: np.ndarray) -> np.ndarray:
+        """The applied voltage, shape (1,) float32, for this control period."""
+        r = min(max(float(np.asarray(residual).reshape(-1)[0]), -self.residual_V), self.residual_V)
+        v = float(self.pid.act(observation, info)[0]) + r
+        return np.array([min(max(v, 0.0), self.v_max)], dtype=np.float32)
 
 
 def error_integrator(kwargs: Mapping[str, Any]) -> ErrorIntegrator:
@@ -299,8 +338,12 @@ class PolicyController:
 
     model: an SB3 algorithm (or anything with ``predict(obs, deterministic=True)``) trained on
     `wrappers` over the plant-rate env; vecnormalize: frozen observation statistics (an SB3
-    ``VecNormalize`` or None); voltage_range: the env's action box (V). Each `act` call is one
-    control period of that env; a new action is computed every ``repeat`` calls and held between.
+    ``VecNormalize`` or None); voltage_range: the env's action box (V); recurrent: the model keeps a
+    hidden state (RecurrentPPO), passed back to ``predict`` at each decision and cleared by `reset`
+    (None: True for a model whose policy has sb3-contrib's ``lstm_hidden_state_shape``);
+    control_period_s: the env's control period (s), needed by a chain with `ResidualPID` (`load`
+    reads it from the env). Each `act` call is one control period of that env; a new action is
+    computed every ``repeat`` calls and held between.
     """
 
     def __init__(
@@ -312,6 +355,7 @@ class PolicyController:
         voltage_range: tuple[float, float] | None = None,
         spec: PolicySpec | None = None,
         recurrent: bool | None = None,
+        control_period_s: float | None = None,
     ) -> None:
         self.model = model
         if recurrent is None:  # sb3-contrib's recurrent policies give the shape of their state
@@ -324,6 +368,7 @@ class PolicyController:
         self._inner: list[Any] = []  # transforms applied every control period
         self._outer: list[Any] = []  # transforms applied at decisions (outside the action repeat)
         self._agent_range: tuple[float, float] | None = None
+        residual: Mapping[str, Any] | None = None
         after_repeat = history = False
         for name, kwargs in wrappers:
             stage = self._outer if after_repeat else self._inner
@@ -341,6 +386,10 @@ class PolicyController:
                 if history:
                     raise ValueError(INTEGRAL_OUTSIDE_HISTORY)
                 stage.append(_Integral(kwargs))
+            elif name == RESIDUAL_PID:
+                if after_repeat:
+                    raise ValueError("ResidualPID acts every control period: put it inside ActionRepeat")
+                residual = kwargs
             elif name == RESCALE_ACTION:
                 self._agent_range = (float(kwargs["min_action"]), float(kwargs["max_action"]))
             else:
@@ -354,13 +403,21 @@ class PolicyController:
                 "wrapper chain (RescaleAction) and voltage_range, or use PolicyController.load(folder)"
             )
         self.voltage_range = None if voltage_range is None else tuple(float(v) for v in voltage_range)
+        self._residual = None
+        box_range = self.voltage_range  # what the agent's action maps onto: volts, or a residual
+        if residual is not None:
+            if self.voltage_range is None or control_period_s is None:
+                raise ValueError("a chain with ResidualPID needs voltage_range (V) and control_period_s (s)")
+            self._residual = PIDResidual.of(residual, control_period_s, self.voltage_range[1])
+            box_range = (-self._residual.residual_V, self._residual.residual_V)
+        self._box_range = box_range
         self._to_volts = None
         if self._agent_range is not None:
             # Gymnasium's own map (float32 arithmetic), so the volts equal RescaleAction's bit for bit
             from gymnasium.spaces import Box
             from gymnasium.wrappers.utils import rescale_box
 
-            box = Box(np.float32(self.voltage_range[0]), np.float32(self.voltage_range[1]), (1,), np.float32)
+            box = Box(np.float32(box_range[0]), np.float32(box_range[1]), (1,), np.float32)
             lo, hi = (np.float32(v) for v in self._agent_range)
             _, _, self._to_volts = rescale_box(box, lo, hi)
         self._k = 0
@@ -381,11 +438,17 @@ class PolicyController:
                 vecnormalize = pickle.load(f)
             vecnormalize.training = False
             vecnormalize.norm_reward = False
+        period = None
+        if any(name == RESIDUAL_PID for name, _ in spec.wrappers):
+            env = make_env(spec.env_id, **spec.env_kwargs)
+            period = float(env.unwrapped.dt)
+            env.close()
         return cls(
             model,
             vecnormalize=vecnormalize,
             wrappers=spec.wrappers,
             voltage_range=spec.voltage_range,
+            control_period_s=period,
             spec=spec,
             recurrent=spec.algo in RECURRENT_ALGOS,  # the spec says, whatever the model looks like
         )
@@ -408,9 +471,12 @@ class PolicyController:
         self._k = 0
         self._held = np.zeros(1, dtype=np.float32)
         self._hidden = None
+        if self._residual is not None:
+            self._residual.reset()
 
     def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
         """Volts, shape (1,), for this control period; call `reset` at the start of each episode."""
+        raw = observation
         obs = np.asarray(observation, dtype=np.float32)
         first = self._k == 0
         for t in self._inner:
@@ -420,6 +486,8 @@ class PolicyController:
                 obs = t.first(obs, info) if first else t.next(obs, info)
             self._held = self._decide(obs, first)
         self._k += 1
+        if self._residual is not None:  # the PID acts every period, the residual is held
+            return self._residual.volts(raw, info, self._held)
         return self._held.copy()
 
     def _decide(self, obs: np.ndarray, first: bool) -> np.ndarray:
@@ -437,6 +505,6 @@ class PolicyController:
         a = np.asarray(action, dtype=np.float32).reshape(1)
         if self._to_volts is not None:
             a = self._to_volts(a)
-        if self.voltage_range is not None:
-            a = np.clip(a, *self.voltage_range)
+        if self._box_range is not None:
+            a = np.clip(a, *self._box_range)
         return a.astype(np.float32)

@@ -14,7 +14,7 @@ import sma_gym  # noqa: F401
 from controllers.policy import ERROR_INTEGRAL, ErrorIntegrator, PolicyController, PolicySpec
 from controllers.policy import make_env as gym_make
 from training.rl_common import HYPERPARAMS_DIR, ZooConfig, load_hyperparams, make_env
-from training.rl_wrappers import AngleHistory, ErrorIntegral
+from training.rl_wrappers import PRECISION_REWARD, AngleHistory, ErrorIntegral
 
 CHAIN = (
     ("training.rl_wrappers.ActionRepeat", {"repeat": 10}),
@@ -154,6 +154,32 @@ def test_integral_files_are_the_precision_files_plus_the_integral(algo):
     assert tuple(w for w in integral.env_wrapper if w[0] != ERROR_INTEGRAL) == precision.env_wrapper
     assert dict(integral.env_wrapper)[ERROR_INTEGRAL] == OBS_WRAPPERS["integral"][1]  # one tuning
     assert integral.env_kwargs == precision.env_kwargs and integral.algo_kwargs == precision.algo_kwargs
+
+
+@pytest.mark.parametrize("variant", ["integral_box30", "integral_hot", "residual"])
+def test_integral_variant_files_differ_from_td3_integral_in_their_one_change(variant):
+    def entry(name):
+        return ZooConfig.parse(load_hyperparams("td3", "SMAArmEstimated-v0", HYPERPARAMS_DIR / f"{name}.yml"))
+
+    base, other = entry("td3_integral"), entry(f"td3_{variant}")
+    assert other.algo_kwargs == base.algo_kwargs and other.n_timesteps == base.n_timesteps
+    chain, base_chain = dict(other.env_wrapper), dict(base.env_wrapper)
+    box, base_box = other.env_kwargs["randomize"], base.env_kwargs["randomize"]
+    if variant == "integral_box30":  # ±30 % instead of ±20 % around the same nominal values
+        assert chain == base_chain and set(box) == set(base_box)
+        for name, (low, high) in box.items():
+            nominal = sum(base_box[name]) / 2
+            assert (low, high) == pytest.approx((0.7 * nominal, 1.3 * nominal), rel=1e-3), name
+        return
+    assert box == base_box
+    if variant == "integral_hot":
+        hot, plain = chain.pop(PRECISION_REWARD), base_chain.pop(PRECISION_REWARD)
+        assert hot.pop("hot_side_factor") == 3.0 and hot == plain
+        assert chain == base_chain
+    else:  # the residual innermost but for the reward, inside the action repeat
+        names = [name.rsplit(".", 1)[1] for name, _ in other.env_wrapper]
+        assert names == ["PrecisionReward", "ResidualPID", "ActionRepeat", "ErrorIntegral", "RescaleAction"]
+        assert chain.pop("training.rl_wrappers.ResidualPID") == {"residual_V": 1.5} and chain == base_chain
 
 
 def test_a_policy_trained_with_the_integral_saves_loads_and_replays(tmp_path):

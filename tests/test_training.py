@@ -229,6 +229,45 @@ def test_recurrent_policy_carries_its_state_and_forgets_it_at_reset(tmp_path):
     assert not np.array_equal(controller_volts_of(controller, seed=5, n_steps=60), episodes[0])
 
 
+RESIDUAL_CHAIN = [
+    {"training.rl_wrappers.ResidualPID": {"residual_V": 1.5}},
+    {"training.rl_wrappers.ActionRepeat": {"repeat": 10}},
+    {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}},
+]
+
+
+def test_residual_pid_policy_replays_the_training_chain_bit_for_bit(tmp_path):
+    """The PID acts every control period under the held residual: the controller's voltages at
+    the end of each agent step equal the training chain's, so the PID's state evolved alike."""
+    hyper = {**TINY["td3"], "env_wrapper": RESIDUAL_CHAIN}
+    folder = train(tiny_config(tmp_path, "td3", env_id="SMAArmEstimated-v0", hyperparams=hyper)).out / "final"
+    volts, actions = wrapped_actions(folder, seed=3, n=12)
+    per_step = controller_volts(folder, seed=3, n_steps=120)
+    np.testing.assert_array_equal(per_step[9::10], volts)
+    held = per_step.reshape(12, 10)
+    assert any(len(set(row.tolist())) > 1 for row in held)  # the PID moves the voltage within a hold
+    assert np.abs(actions).max() > 0.0
+
+
+def test_pid_residual_clips_the_residual_and_the_sum_and_refuses_bad_chains():
+    from controllers.policy import PIDResidual
+
+    stage = PIDResidual(0.01, 5.0, residual_V=1.0, kp=0.0, ki=0.0, kd=0.0)  # the PID gives 0 V
+    obs, info = np.array([0.0, 0.1], dtype=np.float32), {"reference": 0.1}
+    assert stage.volts(obs, info, np.array([0.4]))[0] == np.float32(0.4)
+    assert stage.volts(obs, info, np.array([3.0]))[0] == 1.0  # the residual's bound
+    assert stage.volts(obs, info, np.array([-0.5]))[0] == 0.0  # no negative voltage
+    with pytest.raises(ValueError, match=r"ResidualPID keyword\(s\) \['gain'\] unknown"):
+        PIDResidual.of({"gain": 1.0}, 0.01, 5.0)
+    with pytest.raises(ValueError, match="ResidualPID residual_V must be a finite number > 0, got -1"):
+        PIDResidual(0.01, 5.0, residual_V=-1)
+    chain = [(c, k) for entry in RESIDUAL_CHAIN for c, k in entry.items()]
+    with pytest.raises(ValueError, match=r"needs voltage_range \(V\) and control_period_s"):
+        PolicyController(object(), wrappers=chain, voltage_range=(0.0, 5.0))
+    with pytest.raises(ValueError, match="put it inside ActionRepeat"):
+        PolicyController(object(), wrappers=chain[1::-1], voltage_range=(0.0, 5.0), control_period_s=0.01)
+
+
 def test_same_seed_same_policy(tmp_path):
     a = train(tiny_config(tmp_path / "a", "ppo", n_timesteps=128))
     b = train(tiny_config(tmp_path / "b", "ppo", n_timesteps=128))

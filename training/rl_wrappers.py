@@ -5,6 +5,7 @@
 - `OracleState`: the observation is the true state from ``info["state"]`` (the oracle).
 - `AngleHistory`: the observation is a short history of measured angles and applied voltages.
 - `ErrorIntegral`: appends the leaky, clipped integral of θ_ref − θ (rad·s): integral action.
+- `ResidualPID`: the action is a residual voltage added to the benchmark's PID (residual RL).
 - `PrecisionReward`: adds terms that pay for the last degree to the env's reward (training only:
   the saved policy does not record it, the benchmark's metrics decide).
 
@@ -23,6 +24,7 @@ from controllers.policy import (
     INTEGRAL_OUTSIDE_HISTORY,
     ErrorIntegrator,
     HistoryBuffer,
+    PIDResidual,
     check_count,
     oracle_observation,
 )
@@ -36,6 +38,7 @@ __all__ = [
     "HistoryBuffer",
     "OracleState",
     "PrecisionReward",
+    "ResidualPID",
     "oracle_observation",
     "precision_terms",
 ]
@@ -146,6 +149,36 @@ class ErrorIntegral(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return self.integrator.push(obs, info), reward, terminated, truncated, info
+
+
+class ResidualPID(gym.Wrapper):
+    """Action: a residual r in [−residual_V, residual_V] (V) on `controllers.PID` (gains ``kp``,
+    ``ki``, ``kd``), which acts on the wrapped env's last observation and info every control
+    period: the env gets `PIDResidual`'s clip(PID + r, 0, V_max). Put it inside `ActionRepeat`
+    (the PID acts every period, r is held) and on the plant-rate env's own observation.
+    """
+
+    def __init__(
+        self, env: gym.Env, residual_V: float = 1.0, kp: float = 20.0, ki: float = 3.0, kd: float = 3.0
+    ) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        kwargs = {"residual_V": residual_V, "kp": kp, "ki": ki, "kd": kd}
+        self.stage = PIDResidual.of(kwargs, base.dt, float(env.action_space.high[0]))
+        bound = np.float32(self.stage.residual_V)
+        self.action_space = spaces.Box(-bound, bound, shape=(1,), dtype=np.float32)
+        self._last = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.stage.reset()
+        self._last = (obs, info)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.stage.volts(*self._last, action))
+        self._last = (obs, info)
+        return obs, reward, terminated, truncated, info
 
 
 def precision_terms(
