@@ -156,7 +156,7 @@ def test_integral_files_are_the_precision_files_plus_the_integral(algo):
     assert integral.env_kwargs == precision.env_kwargs and integral.algo_kwargs == precision.algo_kwargs
 
 
-@pytest.mark.parametrize("variant", ["integral_box30", "integral_hot", "residual"])
+@pytest.mark.parametrize("variant", ["integral_box30", "integral_hot", "residual", "residual_small"])
 def test_integral_variant_files_differ_from_td3_integral_in_their_one_change(variant):
     def entry(name):
         return ZooConfig.parse(load_hyperparams("td3", "SMAArmEstimated-v0", HYPERPARAMS_DIR / f"{name}.yml"))
@@ -179,7 +179,8 @@ def test_integral_variant_files_differ_from_td3_integral_in_their_one_change(var
     else:  # the residual innermost but for the reward, inside the action repeat
         names = [name.rsplit(".", 1)[1] for name, _ in other.env_wrapper]
         assert names == ["PrecisionReward", "ResidualPID", "ActionRepeat", "ErrorIntegral", "RescaleAction"]
-        assert chain.pop("training.rl_wrappers.ResidualPID") == {"residual_V": 1.5} and chain == base_chain
+        bound = 0.5 if variant == "residual_small" else 1.5
+        assert chain.pop("training.rl_wrappers.ResidualPID") == {"residual_V": bound} and chain == base_chain
 
 
 def test_a_policy_trained_with_the_integral_saves_loads_and_replays(tmp_path):
