@@ -126,7 +126,22 @@ def _positive_number(name: str, value: Any, owner: str = "ErrorIntegral") -> flo
     return float(value)
 
 
-class ErrorIntegrator:
+class _FromKeywords:
+    """A replayed wrapper stage whose keywords come from a wrapper chain: `of` refuses the ones
+    not in ``KEYWORDS`` by name (``OWNER``: the wrapper's name in the error)."""
+
+    KEYWORDS: tuple[str, ...] = ()
+    OWNER = ""
+
+    @classmethod
+    def of(cls, kwargs: Mapping[str, Any], *args: Any):
+        unknown = sorted(set(kwargs) - set(cls.KEYWORDS))
+        if unknown:
+            raise ValueError(f"{cls.OWNER}: unknown keyword(s) {unknown}; expected some of {cls.KEYWORDS}")
+        return cls(*args, **kwargs)
+
+
+class ErrorIntegrator(_FromKeywords):
     """The leaky, clipped integral I (rad·s) of the angle error θ_ref − θ, appended to an
     observation that starts with the angle θ (rad: θ̂, θ_measured or the true θ) and ends with
     θ_ref (rad).
@@ -140,6 +155,7 @@ class ErrorIntegrator:
     """
 
     KEYWORDS = ("limit_rad_s", "time_constant_s", "error_clip_rad")
+    OWNER = "ErrorIntegral"
 
     def __init__(
         self,
@@ -186,7 +202,7 @@ class ErrorIntegrator:
         return np.append(np.asarray(observation, dtype=np.float32), np.float32(self.value))
 
 
-class PIDResidual:
+class PIDResidual(_FromKeywords):
     """The voltage of a policy that acts as a residual on a PID: clip(PID(observation, info) +
     clip(r, ±residual_V), 0, V_max) (V), with `controllers.PID` of gains ``kp``, ``ki``, ``kd``
     (its defaults: the benchmark's ``pid``) at the control period ``dt_s`` (s). The PID reads the
@@ -194,6 +210,7 @@ class PIDResidual:
     """
 
     KEYWORDS = ("residual_V", "kp", "ki", "kd")
+    OWNER = "ResidualPID"
 
     def __init__(
         self, dt_s: float, v_max: float, residual_V: float = 1.0, kp: float = 20.0, ki: float = 3.0,
@@ -201,17 +218,9 @@ class PIDResidual:
     ) -> None:  # fmt: skip
         from controllers.pid import PID
 
-        self.residual_V = _positive_number("residual_V", residual_V, "ResidualPID")
+        self.residual_V = _positive_number("residual_V", residual_V, self.OWNER)
         self.v_max = float(v_max)
         self.pid = PID(kp, ki, kd, dt_s, v_max=v_max)
-
-    @classmethod
-    def of(cls, kwargs: Mapping[str, Any], dt_s: float, v_max: float) -> PIDResidual:
-        """From a wrapper chain's keywords, refusing unknown ones by name."""
-        unknown = sorted(set(kwargs) - set(cls.KEYWORDS))
-        if unknown:
-            raise ValueError(f"ResidualPID keyword(s) {unknown} unknown; expected some of {cls.KEYWORDS}")
-        return cls(dt_s, v_max, **kwargs)
 
     def reset(self) -> None:
         self.pid.reset()
@@ -221,14 +230,6 @@ class PIDResidual:
         r = min(max(float(np.asarray(residual).reshape(-1)[0]), -self.residual_V), self.residual_V)
         v = float(self.pid.act(observation, info)[0]) + r
         return np.array([min(max(v, 0.0), self.v_max)], dtype=np.float32)
-
-
-def error_integrator(kwargs: Mapping[str, Any]) -> ErrorIntegrator:
-    """An `ErrorIntegrator` of a wrapper's keywords, or a ValueError naming the unknown ones."""
-    unknown = sorted(set(kwargs) - set(ErrorIntegrator.KEYWORDS))
-    if unknown:
-        raise ValueError(f"ErrorIntegral takes {ErrorIntegrator.KEYWORDS}, got unknown keyword(s) {unknown}")
-    return ErrorIntegrator(**kwargs)
 
 
 @dataclass(frozen=True)
@@ -324,7 +325,7 @@ class _History:
 
 class _Integral:
     def __init__(self, kwargs: Mapping[str, Any]) -> None:
-        self.integrator = error_integrator(kwargs)
+        self.integrator = ErrorIntegrator.of(kwargs)
 
     def first(self, obs, info):
         return self.integrator.reset(obs, info)

@@ -257,7 +257,7 @@ def test_pid_residual_clips_the_residual_and_the_sum_and_refuses_bad_chains():
     assert stage.volts(obs, info, np.array([0.4]))[0] == np.float32(0.4)
     assert stage.volts(obs, info, np.array([3.0]))[0] == 1.0  # the residual's bound
     assert stage.volts(obs, info, np.array([-0.5]))[0] == 0.0  # no negative voltage
-    with pytest.raises(ValueError, match=r"ResidualPID keyword\(s\) \['gain'\] unknown"):
+    with pytest.raises(ValueError, match=r"ResidualPID: unknown keyword\(s\) \['gain'\]"):
         PIDResidual.of({"gain": 1.0}, 0.01, 5.0)
     with pytest.raises(ValueError, match="ResidualPID residual_V must be a finite number > 0, got -1"):
         PIDResidual(0.01, 5.0, residual_V=-1)

@@ -162,9 +162,8 @@ class ResidualPID(gym.Wrapper):
         self, env: gym.Env, residual_V: float = 1.0, kp: float = 20.0, ki: float = 3.0, kd: float = 3.0
     ) -> None:
         super().__init__(env)
-        base = env.unwrapped
-        kwargs = {"residual_V": residual_V, "kp": kp, "ki": ki, "kd": kd}
-        self.stage = PIDResidual.of(kwargs, base.dt, float(env.action_space.high[0]))
+        v_max = float(env.action_space.high[0])
+        self.stage = PIDResidual(env.unwrapped.dt, v_max, residual_V=residual_V, kp=kp, ki=ki, kd=kd)
         bound = np.float32(self.stage.residual_V)
         self.action_space = spaces.Box(-bound, bound, shape=(1,), dtype=np.float32)
         self._last = None
