@@ -29,6 +29,7 @@ from sma_gym.env_kernel import (
 from sma_gym.model_terms import SLOT
 from sma_gym.params import SMAArmParams, as_params
 from sma_gym.randomization import check_randomize, draw_params, episode_plant
+from sma_gym.reach import steady_range
 from sma_gym.rewards import RewardWeights, as_reward_weights, reward_value
 from sma_gym.statics import check_state, reachable_range
 from sma_gym.tasks import DEFAULT_EPISODE_STEPS, TASKS, Reference, make_reference
@@ -125,6 +126,7 @@ class EnvSettings:
     disturbances: Disturbances | None = None
     observe_resistance: bool = False
     resistance_noise_std: float = 2e-3
+    reference_governor: bool = False
 
     @classmethod
     def create(cls, **kwargs: Any) -> EnvSettings:
@@ -138,7 +140,7 @@ class EnvSettings:
     def _validate(
         cls, params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
         terminate_on_over_temperature, render_mode, max_episode_steps=None, disturbances=None,
-        observe_resistance=False, resistance_noise_std=2e-3,
+        observe_resistance=False, resistance_noise_std=2e-3, reference_governor=False,
     ) -> EnvSettings:  # fmt: skip
         params = as_params(params)
         dt = _check_period("dt", dt)
@@ -157,8 +159,10 @@ class EnvSettings:
         noise = measurement_noise_std
         if not is_real(noise) or not 0 <= noise < math.inf:
             raise ValueError(f"measurement_noise_std must be a finite number >= 0 (rad), got {noise!r}")
-        if not isinstance(observe_resistance, (bool, np.bool_)):
-            raise TypeError(f"observe_resistance must be True or False, got {observe_resistance!r}")
+        flags = (("observe_resistance", observe_resistance), ("reference_governor", reference_governor))
+        for name, flag in flags:
+            if not isinstance(flag, (bool, np.bool_)):
+                raise TypeError(f"{name} must be True or False, got {flag!r}")
         r_noise = resistance_noise_std
         if not is_real(r_noise) or not 0 <= r_noise < math.inf:
             raise ValueError(f"resistance_noise_std must be a finite number >= 0 (Ω), got {r_noise!r}")
@@ -187,6 +191,7 @@ class EnvSettings:
             disturbances=check_disturbances(disturbances, dt),
             observe_resistance=bool(observe_resistance),
             resistance_noise_std=float(r_noise),
+            reference_governor=bool(reference_governor),
         )
 
     def with_time_limit(self, max_episode_steps: int | None) -> EnvSettings:
@@ -207,7 +212,8 @@ class Episode:
 
     ``state`` [θ, ω, T, σ, ξ] and ``memories`` [ξ_M, ξ_A] are fresh arrays owned by the caller;
     ``ref_values[k]`` is θ_ref (rad) at step k = 0 … max_steps; ``task_seed`` drew the task's
-    reference (None for a reference from the reset options).
+    reference (None for a reference from the reset options); ``requested_values``, with the
+    reference governor, is θ_ref before its clip (None without).
     """
 
     params: SMAArmParams
@@ -219,6 +225,7 @@ class Episode:
     ref_values: np.ndarray
     noise_rng: np.random.Generator
     task_seed: int | None = None
+    requested_values: np.ndarray | None = None
 
 
 def observation_space(observe_resistance: bool) -> spaces.Box:
@@ -281,10 +288,15 @@ def new_episode(
     else:
         rng = np.random.default_rng(task_seed)
         reference = make_reference(settings.task, rng, reachable, p.theta_cold, settings.episode_seconds)
-    ref_values = reference(np.arange(settings.max_steps + 1) * settings.dt)
+    times = np.arange(settings.max_steps + 1) * settings.dt
+    requested = None
+    if settings.reference_governor:
+        reference = reference.clipped(*steady_range(p))
+        requested = reference.requested(times)
+    ref_values = reference(times)
     drawn = None if "reference" in options else int(task_seed)
     noise_rng = np.random.default_rng(noise_seed)
-    return Episode(p, core, reachable, x, mem, reference, ref_values, noise_rng, drawn)
+    return Episode(p, core, reachable, x, mem, reference, ref_values, noise_rng, drawn, requested)
 
 
 class SMAArmEnv(gym.Env):
@@ -377,7 +389,11 @@ class SMAArmEnv(gym.Env):
     time; `gym.make` adds "human" and "rgb_array_list"), `disturbances` (a list of dicts: an
     external torque step, impulse or white noise on the joint, a supply sag, a sensor-bias drift,
     see `sma_gym.disturbances`; then `info["disturbance"]` = [τ_ext over the last step (N m),
-    supply factor over it, sensor bias of this observation (rad)]). Reset options:
+    supply factor over it, sensor bias of this observation (rad)]), `reference_governor`
+    (False; True clips every reference to the angles the episode's plant holds at rest with the
+    wire at or below T_max, `sma_gym.reach.steady_range`; then `info["reference_requested"]`,
+    the reference before the clip (rad), and `info["reference_governed"]`, whether it was
+    clipped; the observation and the reward carry the clipped one). Reset options:
     `{"state": [θ, ω, T, σ, ξ]}`, `{"reference": θ_ref}` (a constant reference for the episode,
     or a `sma_gym.Reference` profile). `observe_resistance` (False) and `resistance_noise_std`
     (2e-3 Ω): the resistance sensor of the Observation Space.
@@ -416,12 +432,13 @@ class SMAArmEnv(gym.Env):
         disturbances: list[Mapping[str, Any]] | None = None,
         observe_resistance: bool = False,
         resistance_noise_std: float = 2e-3,
+        reference_governor: bool = False,
     ) -> None:
         s = EnvSettings._validate(
             params, dt, sim_dt, task, episode_seconds, measurement_noise_std, randomize, reward,
             terminate_on_over_temperature, render_mode, max_episode_steps=max_episode_steps,
             disturbances=disturbances, observe_resistance=observe_resistance,
-            resistance_noise_std=resistance_noise_std,
+            resistance_noise_std=resistance_noise_std, reference_governor=reference_governor,
         )  # fmt: skip
         self.settings = s
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / s.dt}
@@ -450,6 +467,8 @@ class SMAArmEnv(gym.Env):
         self._k = 0
         self._reference = Reference.constant(self.params.theta_cold)
         self._ref_values = np.zeros(1)
+        self._requested_values: np.ndarray | None = None  # with the reference governor
+        self._ref_row = 0  # the reference table's row of the present step
         self._task_seed: int | None = None
         self._truncate_at = s.max_steps  # the step this env truncates at (NO_TRUNCATION: TimeLimit's)
         self._voltage = 0.0
@@ -479,6 +498,7 @@ class SMAArmEnv(gym.Env):
         self.episode_params, self._core, self._reachable = episode.params, episode.core, episode.reachable
         self._x, self._mem = episode.state, episode.memories
         self._reference, self._ref_values = episode.reference, episode.ref_values
+        self._requested_values = episode.requested_values
         self._noise_rng, self._task_seed = episode.noise_rng, episode.task_seed
         fill_noise(self._noise, self._noise_rng)
         self._noise_draws = self._noise.tolist()
@@ -567,6 +587,7 @@ class SMAArmEnv(gym.Env):
                 self._extend_reference(k)
             else:
                 k = reference_index(k, len(self._ref_values) - 1)
+        self._ref_row = k
         return self._ref_values.item(k)
 
     def _extend_reference(self, k: int) -> None:
@@ -579,8 +600,12 @@ class SMAArmEnv(gym.Env):
         if self._task_seed is not None:
             rng = np.random.default_rng(self._task_seed)
             cold = self.episode_params.theta_cold
-            self._reference = make_reference(self.task, rng, self._reachable, cold, steps * self.dt)
-        self._ref_values = self._reference(np.arange(steps + 1) * self.dt)
+            drawn = make_reference(self.task, rng, self._reachable, cold, steps * self.dt)
+            self._reference = drawn.clipped(self._reference.low, self._reference.high)
+        times = np.arange(steps + 1) * self.dt
+        self._ref_values = self._reference(times)
+        if self._requested_values is not None:
+            self._requested_values = self._reference.requested(times)
 
     def _observation(self, ref: float) -> np.ndarray:
         theta, bias = self._x.item(0), self._core.item(SLOT.SENSOR_BIAS)  # floats
@@ -606,6 +631,9 @@ class SMAArmEnv(gym.Env):
         }
         if self._disturbance is not None:
             info["disturbance"] = self._disturbance.values[0].copy()
+        if self._requested_values is not None:
+            requested = self._requested_values.item(self._ref_row)
+            info["reference_requested"], info["reference_governed"] = requested, requested != ref
         return info
 
     def render(self):

@@ -17,7 +17,7 @@ from sma_gym.model_terms import MARTENSITE, STRESS, TEMPERATURE, THETA, convecti
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import supply_voltage
 
-__all__ = ["QuasiStaticLoop", "quasi_static_loop", "relaxation_time", "stroke_crossings"]
+__all__ = ["QuasiStaticLoop", "quasi_static_loop", "relaxation_time", "stroke_crossings", "voltage_for"]
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class QuasiStaticLoop:
     xi: np.ndarray
 
 
-def _voltage_for(T: float, T_dot: float, p: SMAArmParams) -> float:
+def voltage_for(T: float, T_dot: float, p: SMAArmParams) -> float:
     """The supply voltage (V) that moves the wire at T (°C) at the rate T_dot (°C/s), capped at V_max."""
     return min(supply_voltage(p.heat_capacity * T_dot + convective_loss(T, p.plant), p), p.V_max)
 
@@ -62,7 +62,7 @@ def quasi_static_loop(
         while (end - target) * direction > 0:
             target += direction * rate * dt
             T_dot = direction * rate + 5.0 * (target - x[TEMPERATURE])
-            physics.advance(x, memories, _voltage_for(x[TEMPERATURE], T_dot, p), n_sub, dt / n_sub, plant)
+            physics.advance(x, memories, voltage_for(x[TEMPERATURE], T_dot, p), n_sub, dt / n_sub, plant)
             rows.append((direction > 0, x[TEMPERATURE], x[THETA], x[STRESS], x[MARTENSITE]))
     a = np.array(rows)
     return QuasiStaticLoop(a[:, 0].astype(bool), a[:, 1], a[:, 2], a[:, 3], a[:, 4])

@@ -12,11 +12,14 @@ that horizon included. An episode that outgrows its horizon redraws for a longer
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+from sma_gym._coerce import is_real
 
 __all__ = ["DEFAULT_EPISODE_STEPS", "TASKS", "Reference", "make_reference"]
 
@@ -28,15 +31,20 @@ DEFAULT_EPISODE_STEPS = 5000  # every task's default episode length: 50 s at the
 
 @dataclass(frozen=True)
 class Reference:
-    """θ_ref(t) = levels[k] for times[k] ≤ t < times[k+1], plus amplitude·(−cos(2π t/period)).
+    """θ_ref(t) = levels[k] for times[k] ≤ t < times[k+1], plus amplitude·(−cos(2π t/period)),
+    clipped to [low, high] (rad).
 
-    times (s) start at 0 and increase; levels in rad. A zero amplitude gives pure steps.
+    times (s) start at 0 and increase; levels in rad. A zero amplitude gives pure steps. The
+    clip bounds (default ±inf, none) are a reference governor's: :meth:`clipped` sets them
+    and :meth:`requested` gives the profile before the clip.
     """
 
     times: np.ndarray
     levels: np.ndarray
     amplitude: float = 0.0
     period: float = 1.0
+    low: float = -math.inf
+    high: float = math.inf
 
     def __post_init__(self) -> None:
         times = np.array(self.times, dtype=np.float64, ndmin=1)
@@ -54,12 +62,26 @@ class Reference:
         period = self.period
         if not (isinstance(period, (int, float, np.floating)) and math.isfinite(period) and period > 0):
             raise ValueError(f"Reference period must be a finite time > 0 (s), got {period!r}")
+        low, high = self.low, self.high
+        if not (is_real(low) and is_real(high) and low < high and low < math.inf and high > -math.inf):
+            raise ValueError(
+                f"Reference bounds must be angles (rad) with low < high, got low={low!r}, high={high!r}"
+            )
+        object.__setattr__(self, "low", float(low))
+        object.__setattr__(self, "high", float(high))
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "levels", levels)
         object.__setattr__(self, "amplitude", float(self.amplitude))
         object.__setattr__(self, "period", float(period))
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        value = self.requested(t)
+        if self.low > -math.inf or self.high < math.inf:
+            value = np.clip(value, self.low, self.high)
+        return value
+
+    def requested(self, t: np.ndarray | float) -> np.ndarray:
+        """θ_ref(t) (rad) before the clip to [low, high]."""
         t = np.asarray(t, dtype=np.float64)
         k = np.searchsorted(self.times, t, side="right") - 1
         value = self.levels[np.maximum(k, 0)]  # k <= len - 1 always; -1 only before times[0]
@@ -70,6 +92,10 @@ class Reference:
     @classmethod
     def constant(cls, value: float) -> Reference:
         return cls(np.zeros(1), np.array([float(value)]))
+
+    def clipped(self, low: float, high: float) -> Reference:
+        """This profile clipped to [low, high] (rad), e.g. a plant's `sma_gym.reach.steady_range`."""
+        return dataclasses.replace(self, low=low, high=high)
 
 
 def _setpoint(rng: np.random.Generator, low: float, high: float, cold: float, seconds: float) -> Reference:

@@ -99,7 +99,7 @@ class SMAArmVectorEnv(VectorEnv):
             ) from None
         self.settings = s = EnvSettings.create(**kwargs).with_time_limit(max_episode_steps)
         self.num_envs = n = int(num_envs)
-        table_bytes = n * (s.max_steps + 1) * 8
+        table_bytes = n * (s.max_steps + 1) * 8 * (2 if s.reference_governor else 1)
         if table_bytes > MAX_REFERENCE_BYTES:
             raise ValueError(
                 f"num_envs={n} arms of {s.max_steps}-step episodes need {table_bytes / 2**30:.1f} GiB of "
@@ -133,6 +133,8 @@ class SMAArmVectorEnv(VectorEnv):
         self._episode_limits[:, LIMIT.max_steps] = s.max_steps
         self._sigma_max = np.full(n, s.params.sigma_max)  # Pa, of each arm's episode (info["over_stress"])
         self._ref_values = np.zeros((n, s.max_steps + 1))
+        # with the reference governor: the references before the clip, row for row
+        self._requested_values = np.zeros((n, s.max_steps + 1)) if s.reference_governor else None
         self._noise_rngs: list[np.random.Generator | None] = [None] * n
         self._noise = np.zeros((n, 2 * env_kernel.NOISE_CHUNK))  # two blocks: see sma_gym.env_kernel
         self._resistance_rngs: list[np.random.Generator | None] = [None] * n  # with observe_resistance
@@ -225,6 +227,8 @@ class SMAArmVectorEnv(VectorEnv):
         self._sigma_max[i] = ep.params.sigma_max
         self._x[i], self._mem[i] = ep.state, ep.memories
         self._ref_values[i] = ep.ref_values
+        if self._requested_values is not None:
+            self._requested_values[i] = ep.requested_values
         self._noise_rngs[i] = ep.noise_rng
         env_kernel.fill_noise(self._noise[i], ep.noise_rng)
         if self.settings.observe_resistance:
@@ -404,6 +408,11 @@ class SMAArmVectorEnv(VectorEnv):
             info[f"_{key}"] = mask
         if self._disturbance is not None:
             info["disturbance"], info["_disturbance"] = self._disturbance.values.copy(), masks[-1]
+        if self._requested_values is not None:
+            rows = np.minimum(self._k, self._requested_values.shape[1] - 1)  # env_kernel.reference_index
+            requested = self._requested_values[np.arange(self.num_envs), rows]
+            info["reference_requested"], info["_reference_requested"] = requested, masks[-1]
+            info["reference_governed"], info["_reference_governed"] = requested != self._ref_now, masks[-1]
         return info
 
     def render(self) -> tuple[np.ndarray, ...] | None:
