@@ -188,7 +188,7 @@ class EnvSettings:
             reward_weights=weights,
             terminate_on_over_temperature=bool(terminate_on_over_temperature),
             render_mode=render_mode,
-            disturbances=check_disturbances(disturbances, dt),
+            disturbances=check_disturbances(disturbances, dt, params.T_amb),
             observe_resistance=bool(observe_resistance),
             resistance_noise_std=float(r_noise),
             reference_governor=bool(reference_governor),
@@ -388,8 +388,9 @@ class SMAArmEnv(gym.Env):
     ("rgb_array", 400×400 px frames at `metadata["render_fps"]` = 1/dt, so videos play in real
     time; `gym.make` adds "human" and "rgb_array_list"), `disturbances` (a list of dicts: an
     external torque step, impulse or white noise on the joint, a supply sag, a sensor-bias drift,
-    see `sma_gym.disturbances`; then `info["disturbance"]` = [τ_ext over the last step (N m),
-    supply factor over it, sensor bias of this observation (rad)]), `reference_governor`
+    a step or a drift of the room's temperature, see `sma_gym.disturbances`; then
+    `info["disturbance"]` = [τ_ext over the last step (N m), supply factor over it, sensor bias of
+    this observation (rad), the room's rise over T_amb over it (°C)]), `reference_governor`
     (False; True clips every reference to the angles the episode's plant holds at rest with the
     wire at or below T_max, `sma_gym.reach.steady_range`; then `info["reference_requested"]`,
     the reference before the clip (rad), and `info["reference_governed"]`, whether it was

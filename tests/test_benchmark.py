@@ -43,6 +43,12 @@ def test_metrics_of_a_hand_made_trajectory():
     assert m["observer_rmse_theta_deg"] == pytest.approx(0.1)
     assert m["observer_rmse_T_C"] == pytest.approx(2.0) and m["observer_rmse_sigma_MPa"] == pytest.approx(3.0)
     assert "overshoot_deg" not in m  # no steps given
+    assert m["rmse_reachable_deg"] is None  # no steady range given
+    # the reference 0.3 rad clipped to a top 1° below it: the error is 3° then 0°, no longer 2° and −1°
+    top = 0.3 - math.radians(1.0)
+    clipped = episode_metrics(traj, (), 8.0, 100.0, 200e6, 0.01, steady=(-0.35, top))
+    assert clipped["rmse_reachable_deg"] == pytest.approx(math.sqrt(50 * 9 / 100))
+    assert clipped["rmse_deg"] == m["rmse_deg"]
     params = SimpleNamespace(resistance=8.0, T_max=100.0)
     assert EpisodeSummary.of(traj, params, 0.01) == EpisodeSummary(
         rmse_deg=pytest.approx(m["rmse_deg"]), peak_T_C=110.0, energy_J=pytest.approx(0.125),

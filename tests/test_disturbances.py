@@ -24,6 +24,8 @@ EVERY_KIND = [
     {"kind": "torque_noise", "std": 0.004, "start": 0.1},
     {"kind": "supply_sag", "factor": 0.7, "start": 0.6, "end": 1.2},
     {"kind": "sensor_drift", "rate": 2e-3, "start": 0.2, "end": 1.8},
+    {"kind": "ambient_step", "rise": 12.0, "start": 0.4, "end": 2.0},
+    {"kind": "ambient_drift", "rate": 3.0, "start": 0.1},
 ]
 
 
@@ -111,6 +113,38 @@ def test_sensor_drift_biases_the_measurement_only():
     assert rows[-1][0][0] == pytest.approx(P.theta_cold + rate * (end - start), abs=1e-6)
 
 
+def test_ambient_step_warms_the_idle_wire_at_the_convective_rate_and_to_the_new_room():
+    """At 0 V the cold wire sits at T_amb; a room ``rise`` warmer heats it at first at
+    h(T_amb) A_s rise / (m_w c_p) (°C/s), and it settles at T_amb + rise; after ``end`` it
+    cools back to T_amb. The arm does not move while T stays below the austenite start."""
+    rise, start, end = 10.0, 0.5, 300.0  # the wire's thermal time constant here is ≈ 33 s
+    env = SMAArmEnv(**QUIET, episode_seconds=600.0, disturbances=[
+        {"kind": "ambient_step", "rise": rise, "start": start, "end": end}])  # fmt: skip
+    rows = _run(env, 0.0, 60000)
+    first_rate = (P.h0 + P.h2 * P.T_amb**2) * P.surface_area * rise / P.heat_capacity
+    assert rows[50][1]["state"][2] == P.T_amb  # nothing before the start
+    assert rows[51][1]["state"][2] - P.T_amb == pytest.approx(first_rate * 0.01, rel=0.02)
+    assert rows[29999][1]["state"][2] == pytest.approx(P.T_amb + rise, abs=0.01)
+    assert rows[-1][1]["state"][2] == pytest.approx(P.T_amb, abs=0.01)
+    columns = [info["disturbance"][DISTURBANCE.ambient_rise] for _, info in rows]
+    assert columns[1:51] == [0.0] * 50 and columns[51:30001] == [rise] * 29950 and columns[30001] == 0.0
+    assert rows[29999][1]["state"][0] == pytest.approx(P.theta_cold, abs=math.radians(0.3))
+
+
+def test_ambient_drift_ramps_the_room_and_holds_it_after_its_end():
+    rate, start, end = 0.05, 1.0, 201.0
+    env = SMAArmEnv(**QUIET, episode_seconds=600.0, disturbances=[
+        {"kind": "ambient_drift", "rate": rate, "start": start, "end": end}])  # fmt: skip
+    rows = _run(env, 0.0, 60000)
+    for k in (100, 600, 20100, 40000):
+        expected = rate * (min(max(k - 1, 100), 20100) - 100) * 0.01  # the period from step k - 1
+        assert rows[k][1]["disturbance"][DISTURBANCE.ambient_rise] == pytest.approx(expected, abs=1e-12)
+    # the wire lags the ramp by about its thermal time constant (≈ 33 s, 1.6 °C), then settles
+    lag = P.T_amb + rate * (end - start) - rows[20100][1]["state"][2]
+    assert 1.0 < lag < 2.0
+    assert rows[-1][1]["state"][2] == pytest.approx(P.T_amb + rate * (end - start), abs=0.01)
+
+
 def test_white_noise_torque_is_seeded_on_its_own_stream():
     """Same seed, same torques; another seed, others; the draws are N(0, std²); the measurement
     noise and the reference stay those of the undisturbed env (its own child stream)."""
@@ -141,6 +175,8 @@ def test_zero_disturbances_change_nothing_and_the_key_is_only_there_with_some():
         {"kind": "torque_step", "torque": 0.0, "start": 0.0},
         {"kind": "supply_sag", "factor": 1.0, "start": 0.0},
         {"kind": "sensor_drift", "rate": 0.0, "start": 0.0},
+        {"kind": "ambient_step", "rise": 0.0, "start": 0.0},
+        {"kind": "ambient_drift", "rate": 0.0, "start": 0.0},
     ]
     a = _run(SMAArmEnv(task="steps", disturbances=zero), 3.0, 400, 1)
     b = _run(SMAArmEnv(task="steps", disturbances=[]), 3.0, 400, 1)
@@ -157,9 +193,10 @@ def test_the_observer_keeps_the_nominal_model():
         *_, info = env.step(np.array([2.0], dtype=np.float32))
     model = env.unwrapped._core, env.get_wrapper_attr("observer").kernel.constants[2]
     assert model[0][SLOT.EXTERNAL_TORQUE] != 0.0 and model[0][SLOT.SUPPLY_FACTOR] == 0.7
-    observer_slots = model[1][[SLOT.EXTERNAL_TORQUE, SLOT.SUPPLY_FACTOR, SLOT.SENSOR_BIAS]]
-    assert observer_slots.tolist() == [0.0, 1.0, 0.0]
-    assert info["disturbance"].shape == (3,)
+    assert model[0][SLOT.T_AMB] == pytest.approx(P.T_amb + 12.0 + 3.0 * 0.89, abs=1e-12)  # from step 99
+    observer_slots = model[1][[SLOT.EXTERNAL_TORQUE, SLOT.SUPPLY_FACTOR, SLOT.SENSOR_BIAS, SLOT.T_AMB]]
+    assert observer_slots.tolist() == [0.0, 1.0, 0.0, P.T_amb]
+    assert info["disturbance"].shape == (4,)
 
 
 @pytest.mark.parametrize("env_id", ["sma_gym:SMAArm-v0", "sma_gym:SMAArmEstimated-v0"])
@@ -198,6 +235,9 @@ def test_vector_env_equals_scalar_envs_with_disturbances(env_id):
         ([{"kind": "supply_sag", "factor": 1.5, "start": 0.0}], ValueError, r"in \[0, 1\]"),
         ([{"kind": "torque_noise", "std": -1.0}], ValueError, ">= 0"),
         ([{"kind": "torque_impulse", "impulse": 1.0, "time": math.inf}], ValueError, "finite time"),
+        ([{"kind": "ambient_drift", "rate": -0.1, "start": 1.0}], ValueError, "absolute zero"),
+        ([{"kind": "ambient_step", "rise": -300.0, "start": 1.0}], ValueError, "absolute zero"),
+        ([{"kind": "ambient_step", "rise": math.inf, "start": 1.0}], ValueError, "'rise'.*finite"),
     ],
 )
 def test_bad_disturbances_are_refused_with_what_was_expected(value, error, match):
@@ -207,6 +247,22 @@ def test_bad_disturbances_are_refused_with_what_was_expected(value, error, match
         gym.make_vec(
             "sma_gym:SMAArm-v0", num_envs=2, vectorization_mode="vector_entry_point", disturbances=value
         )
+
+
+def test_ambient_scenario_changes_the_room_and_pid_holds_through_it():
+    from training import benchmark
+    from training.scenarios import SHADE_DROP_C, SUN_RISE_C, make_scenario
+
+    scenario = make_scenario("ambient")
+    env = benchmark.make_env(scenario)
+    metrics, traj = benchmark.run_scenario(benchmark.designed_controller("pid", guard=True), scenario, env)
+    rises = []
+    env.reset(seed=0, options={"reference": scenario.reference})
+    for v in traj.voltage[:5000]:
+        *_, info = env.step(np.array([v], np.float32))
+        rises.append(info["disturbance"][DISTURBANCE.ambient_rise])
+    assert max(rises) == pytest.approx(SUN_RISE_C) and min(rises) == -SHADE_DROP_C
+    assert metrics["status"] == "ok" and metrics["steady_error_deg"] < 0.5 and metrics["peak_T_C"] < 100.0
 
 
 def test_times_are_rounded_to_the_control_grid():

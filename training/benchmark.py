@@ -168,12 +168,14 @@ def classic_builders() -> dict:
 def run_scenario(controller, scenario, env, seed: int = 0):
     """``controller`` through ``scenario`` on ``env`` (see `make_env`) once, the reference given
     at reset; returns (metrics dict with its ``"status"``, `Trajectory`)."""
+    from sma_gym.reach import steady_range
     from training.metrics import episode_metrics
     from training.runner import run_episode
 
     traj = run_episode(env, controller, seed, {"reference": scenario.reference})
     p = env.unwrapped.episode_params
-    metrics = episode_metrics(traj, scenario.steps, p.resistance, p.T_max, p.sigma_max, env.unwrapped.dt)
+    dt = env.unwrapped.dt
+    metrics = episode_metrics(traj, scenario.steps, p.resistance, p.T_max, p.sigma_max, dt, steady_range(p))
     if scenario.events:
         from training.scenarios import recovery
 

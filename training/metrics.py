@@ -24,6 +24,7 @@ STEP_KEYS = ("overshoot_deg", "settle_05_s", "settle_2pct_s", "steady_error_deg"
 # (key, column title, format) of the results table
 METRIC_COLUMNS = (
     ("rmse_deg", "RMSE °", "{:.2f}"),
+    ("rmse_reachable_deg", "RMSE reach °", "{:.2f}"),
     ("iae_deg_s", "IAE °·s", "{:.1f}"),
     ("overshoot_deg", "overshoot °", "{:.2f}"),
     ("settle_05_s", "settle 0.5° s", "{:.2f}"),
@@ -81,9 +82,13 @@ def tracking_error_deg(traj: Trajectory) -> np.ndarray:
     return np.degrees(traj.theta - traj.reference)
 
 
-def rmse_deg(traj: Trajectory) -> float:
-    """Tracking RMSE over the episode (°)."""
-    return float(np.sqrt(np.mean(tracking_error_deg(traj) ** 2)))
+def rmse_deg(traj: Trajectory, steady=None) -> float:
+    """Tracking RMSE over the episode (°); against the reference clipped to ``steady`` = [low,
+    high] (rad, the plant's `sma_gym.reach.steady_range`) when given."""
+    if steady is None:
+        return float(np.sqrt(np.mean(tracking_error_deg(traj) ** 2)))
+    error = traj.theta - np.clip(traj.reference, steady[0], steady[1])
+    return float(np.degrees(np.sqrt(np.mean(error**2))))
 
 
 def energy_J(traj: Trajectory, resistance: float, dt: float) -> float:
@@ -96,18 +101,23 @@ def time_over_T_max_s(traj: Trajectory, T_max: float, dt: float) -> float:
     return float(np.count_nonzero(T_max < traj.T) * dt)
 
 
-def episode_metrics(traj: Trajectory, steps, resistance: float, T_max: float, sigma_max: float, dt: float):
+def episode_metrics(
+    traj: Trajectory, steps, resistance: float, T_max: float, sigma_max: float, dt: float, steady=None
+):
     """The metrics dict of one episode (the keys of ``METRIC_COLUMNS`` plus per-step lists).
 
     ``steps``: (start time s, level rad) of the reference's steps (empty: no step metrics);
     ``resistance`` (Ω) of the plant for the energy; ``T_max`` (°C) and ``sigma_max`` (Pa) the
     limits whose exceedance is timed and counted (``episode_cost``: the steps above each, the
-    episode's sum of ``info["cost"]``); ``dt`` the control period (s).
+    episode's sum of ``info["cost"]``); ``dt`` the control period (s); ``steady`` = [low, high]
+    (rad), the angles the plant holds under T_max (`sma_gym.reach.steady_range`), for
+    ``rmse_reachable_deg`` (None: left out).
     """
     error_deg = tracking_error_deg(traj)
     hot, stressed = np.count_nonzero(T_max < traj.T), np.count_nonzero(traj.sigma > sigma_max)
     metrics: dict[str, object] = {
         "rmse_deg": rmse_deg(traj),
+        "rmse_reachable_deg": None if steady is None else rmse_deg(traj, steady),
         "iae_deg_s": float(np.sum(np.abs(error_deg)) * dt),
         "energy_J": energy_J(traj, resistance, dt),
         "peak_T_C": float(traj.T.max()),

@@ -12,6 +12,10 @@ external torque step, `sma_gym.disturbances`); each `DisturbanceEvent` is also a
 load picked up needs more wire stress, more austenite, so heating (fast: the target is
 ``RECOVERY_TARGET_S``); a load released needs the wire to cool back through its hysteresis,
 which nothing can force (``side`` "cooling": slow whatever the controller).
+
+The ``ambient`` scenario holds the same setpoint while the room changes around the wire: the air
+warms by ``SUN_RISE_C`` over 20 s (sun), then falls to ``SHADE_DROP_C`` below the start (shade and
+a draught); the controllers' models keep the nominal room, so each must find the voltage anew.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ NOISE_STD = 1e-3  # rad, the env's default measurement noise
 MISMATCH_FIELDS = ("h0", "r_e", "c_p", "J", "b", "m_load", "k_s")
 MISMATCH = 0.2
 LOAD_TORQUE_NM = -0.05  # the load of `disturbance`: ≈ 34 g at the 15 cm lever arm (the arm's own is 30 g)
+SUN_RISE_C, SHADE_DROP_C = 10.0, 5.0  # °C, the room of `ambient` (within the guard's 15 °C box)
 RECOVERY_TARGET_S = 5.0  # back within SETTLE_BAND_DEG of the reference this soon after a heating-side event
 
 
@@ -181,6 +186,25 @@ def _disturbance(p, rng, scale):
     )
 
 
+def _ambient(p, rng, scale):
+    low, high = _stroke(p)
+    level = low + 0.5 * (high - low)
+    sun, sunny, shade, end = 10.0 * scale, 30.0 * scale, 40.0 * scale, 70.0 * scale
+    room = (
+        {"kind": "ambient_drift", "rate": SUN_RISE_C / (sunny - sun), "start": sun, "end": sunny},
+        {"kind": "ambient_step", "rise": -(SUN_RISE_C + SHADE_DROP_C), "start": shade},
+    )
+    return Scenario(
+        "ambient",
+        Reference(np.zeros(1), np.array([level])),
+        end,
+        steps=((0.0, level),),
+        description=f"mid-stroke hold, the room {SUN_RISE_C:+g} °C over {sun:g}–{sunny:g} s, then "
+        f"{-SHADE_DROP_C:+g} °C from {shade:g} s",
+        disturbances=room,
+    )
+
+
 def fastest_return_s(scenario: Scenario, event: DisturbanceEvent, state, params: SMAArmParams) -> float:
     """The earliest time (s) after ``event`` that any controller could bring the arm back within
     SETTLE_BAND_DEG of the reference once the event has pushed it out (the elastic jump is faster
@@ -272,6 +296,7 @@ SCENARIOS = {
     "mismatch": _mismatch,
     "noisy": _noisy,
     "disturbance": _disturbance,
+    "ambient": _ambient,
 }
 
 
