@@ -69,11 +69,11 @@ def _pendulum_us(n_steps: int, repeats: int) -> float:
     return min(times) / n_steps * 1e6
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     env, pairs = _record(args.steps)
     bare = controllers.LQR.from_env(env, guard=None)
     constant = ThermalGuard.from_env(_Constant(), env)

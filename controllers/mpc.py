@@ -22,6 +22,10 @@ even u = 0 cannot meet over the horizon is relaxed to what u = 0 gives, so the Q
 always has a feasible point. The on-line parts (branch scheduling, aim, learnt offset b, heating
 cap, anti-windup) are those of `controllers.state_feedback.ScheduledStateFeedback`; the integrator
 also stops while a limit row binds (the reference is then out of reach within the limit).
+The reference is first clipped to the steady range of the model under the temperature row
+(`sma_gym.reach.steady_range` at T_limit − margin): aimed beyond it, the design point and its
+rest temperature lie past the limit, the linearisation is far off where the wire can be, and
+the law stalls short of the band instead of going as far as the limit allows.
 """
 
 from __future__ import annotations
@@ -133,9 +137,16 @@ class MPC(ScheduledStateFeedback):
     """Constrained MPC on the scheduled design model, solved by OSQP; build it with `from_env`."""
 
     def __init__(self, params, designs, dt, qps, limits: MPCLimits, **kwargs) -> None:
+        from sma_gym.reach import steady_range
+
         self.qps, self.limits = qps, limits
         self.stats = SolveStats()
+        # the angles the model holds at rest within the temperature row: the aim stays inside
+        self.steady_range = steady_range(params, limits.temperature - limits.temperature_margin)
         super().__init__(params, designs, dt, **kwargs)
+
+    def _reachable_reference(self, ref: float) -> float:
+        return min(max(ref, self.steady_range[0]), self.steady_range[1])
 
     @classmethod
     def from_env(

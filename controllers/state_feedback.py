@@ -257,13 +257,17 @@ class ScheduledStateFeedback:
         """The branch the law is scheduled on now."""
         return self.selector.branch
 
+    def _reachable_reference(self, ref: float) -> float:
+        """The reference the law tracks (rad): θ_ref itself (MPC clips it to its limits' range)."""
+        return ref
+
     def _power(self, K: np.ndarray, dx: np.ndarray, op, u_max: float, ref: float) -> float:
         """The power u = V² (V²) before clipping to [0, u_max]: u_hold − K·dx (MPC overrides it)."""
         return op.power - float(K @ dx)
 
     def act(self, observation: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
         x = read_estimate(info, self.state_key)
-        ref = read_reference(observation, info)
+        ref = self._reachable_reference(read_reference(observation, info))
         error = ref - x[0]
         if self.selector.update(error):
             self.integral, self.offset, self._branch_entry_angle = 0.0, 0.0, None

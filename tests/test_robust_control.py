@@ -5,14 +5,17 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 import controllers
 from controllers.adaptive import AdaptiveSlidingMode, AdaptiveTuning
+from controllers.guard import UncertaintyBox
 from controllers.mpc import MPC
 from sma_gym.env import REFERENCE_MARGIN_RAD, SMAArmEnv
 from sma_gym.params import SMAArmParams
+from sma_gym.reach import steady_range
 from sma_gym.statics import reachable_range
 from sma_gym.tasks import Reference
 from training import benchmark, robustness
@@ -105,6 +108,28 @@ def test_mpc_holds_a_tightened_temperature_limit_where_lqr_passes_it():
     assert m_mpc["time_over_T_max_s"] == 0.0
     assert m_mpc["peak_T_C"] <= TIGHT_T_MAX - mpc.limits.temperature_margin + 0.2
     assert traj.estimate[:, 2].max() <= TIGHT_T_MAX - mpc.limits.temperature_margin + 1e-2
+
+
+def test_mpc_goes_as_far_as_a_tightened_limit_allows_instead_of_stalling():
+    """T_max = 84 °C and a reference of +21° (which needs ≈ 93 °C): the MPC aims at the top of the
+    steady range under its temperature row and ends within 4° of where the plant rests with the
+    wire held at 84 °C, never above 84.5 °C, under a guard on a box declared tight (a plant known
+    to ±2 %); its aim clipped to the reach is what keeps it from stalling at the band's start."""
+    limit = 84.0
+    env = gym.make("sma_gym:SMAArmEstimated-v0", params=SMAArmParams(T_max=limit), task="hold",
+                   episode_seconds=40.0, terminate_on_over_temperature=False)  # fmt: skip
+    box = UncertaintyBox(0.02, 1.0, 0.02, math.radians(0.2), 5e6, 0.05)
+    mpc = MPC.from_env(env, temperature_margin=0.5, guard=box)
+    obs, info = env.reset(seed=0, options={"reference": math.radians(21.0)})
+    mpc.reset(seed=0)
+    peak, done = -math.inf, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(mpc.act(obs, info))
+        peak, done = max(peak, info["state"][2]), terminated or truncated
+    thermostat = steady_range(SMAArmParams(), limit)[1]  # where the wire held at 84 °C rests
+    assert peak <= limit + 0.5
+    assert abs(math.degrees(info["state"][0] - thermostat)) <= 4.0
+    assert mpc.steady_range[1] == steady_range(SMAArmParams(T_max=limit), limit - 0.5)[1]  # its aim
 
 
 def test_mpc_solve_time_is_bounded(nominal_env):

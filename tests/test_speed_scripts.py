@@ -15,6 +15,8 @@ from gymnasium.vector import AutoresetMode
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import bench_guard  # noqa: E402
+import bench_mpc  # noqa: E402
 import bench_speed  # noqa: E402
 import compare_commits  # noqa: E402
 
@@ -41,6 +43,14 @@ def test_quick_benchmark_writes_json_and_markdown(tmp_path):
     assert text in updated
     with pytest.raises(ValueError, match="no <!-- bench_speed results -->"):
         bench_speed.update_doc(out.with_suffix(".json"), text)
+
+
+def test_controller_latency_scripts_print_their_tables(capsys):
+    bench_mpc.main(["--scenario", "step-up", "--repeats", "1"])
+    bench_guard.main(["--steps", "200", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "| step-up | 1000 | wall |" in out and "| step-up | 1000 | CPU |" in out
+    assert "guard alone:" in out and "| LQR under ThermalGuard |" in out
 
 
 def test_compare_commits_worker_times_every_row_of_its_own_checkout():
