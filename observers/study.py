@@ -23,6 +23,9 @@ from observers.estimators import EKFUI_CLOSED_LOOP, Estimator, make_estimator
 from sma_gym.params import SMAArmParams, as_params
 
 __all__ = [
+    "CALIBRATION_FIELDS",
+    "CALIBRATION_SPREAD",
+    "COVERAGE_TARGET",
     "INITIAL_OFFSET",
     "PROFILES",
     "PWM_PERIOD",
@@ -38,11 +41,13 @@ __all__ = [
     "StudyConfig",
     "StudyResult",
     "StudyRun",
+    "calibration_summary",
     "coverage",
     "d_correlation",
     "estimation_metrics",
     "mismatch_params",
     "pwm_voltage",
+    "run_calibration",
     "run_estimator",
     "run_study",
     "run_sweep",
@@ -339,3 +344,52 @@ def run_sweep(
                 metrics = {**estimation_metrics(out, trajectory, config), **coverage(out, trajectory)}
                 records.append({"profile": profile, "case": label, "estimator": row, **metrics})
     return records
+
+
+CALIBRATION_FIELDS = ("h0", "r_e", "c_p")  # the thermal fields a thermal decision would lean on
+CALIBRATION_SPREAD = 0.3
+COVERAGE_TARGET = 0.9  # a ±2σ band that holds the truth this often could carry a safety decision
+
+
+def run_calibration(
+    spread: float = CALIBRATION_SPREAD, profiles: tuple[str, ...] = SWEEP_PROFILES, seed: int = 0,
+    rows: Mapping[str, tuple] | None = None, fields: tuple[str, ...] = CALIBRATION_FIELDS,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """Every row of ``STUDY_ROWS`` (or ``rows``) on plants with one of ``fields`` at
+    × (1 ± ``spread``), the observers nominal and started on the truth: per run ``profile``,
+    ``case``, ``estimator``, ``cover_T`` (share of the steps with |T̂ − T| ≤ 2 σ_T, whole run) and
+    ``nees_T`` (the mean of (T̂ − T)²/σ_T², 1 for a filter whose σ is right)."""
+    rows = STUDY_ROWS if rows is None else rows
+    nominal = SMAArmParams()
+    records = []
+    for profile in profiles:
+        config = StudyConfig(profile=profile, seed=seed)
+        for name in fields:
+            for factor in (1.0 - spread, 1.0 + spread):
+                plant = nominal.replace(**{name: getattr(nominal, name) * factor})
+                trajectory = simulate_plant(plant, config)
+                for row, (estimator, kw) in rows.items():
+                    out = run_estimator(estimator, trajectory, nominal, np.zeros(4), **kw)
+                    error = out["estimate"][:, 2] - trajectory.state[:, 2]
+                    sigma = out["std"][:, 2]
+                    records.append({
+                        "profile": profile, "case": f"{name} × {factor:g}", "estimator": row,
+                        "cover_T": float(np.mean(np.abs(error) <= 2.0 * sigma)),
+                        "nees_T": float(np.mean(error**2 / np.maximum(sigma, 1e-300) ** 2)),
+                    })  # fmt: skip
+    return records
+
+
+def calibration_summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per estimator of `run_calibration`'s records: the worst and mean ``cover_T``, the worst
+    ``nees_T`` and ``calibrated`` (the worst coverage ≥ ``COVERAGE_TARGET``)."""
+    summary = []
+    for estimator in dict.fromkeys(r["estimator"] for r in records):
+        mine = [r for r in records if r["estimator"] == estimator]
+        worst = min(r["cover_T"] for r in mine)
+        summary.append({
+            "estimator": estimator, "worst_cover_T": worst,
+            "mean_cover_T": float(np.mean([r["cover_T"] for r in mine])),
+            "worst_nees_T": max(r["nees_T"] for r in mine), "calibrated": worst >= COVERAGE_TARGET,
+        })  # fmt: skip
+    return summary

@@ -348,6 +348,21 @@ def test_reproduce_writes_figures_and_tables(tmp_path):
     rows = list(csv.DictReader((tmp_path / "rmse.csv").open(encoding="utf-8")))
     assert [r["estimator"] for r in rows] == list(STUDY_ROWS)
     assert float(rows[0]["theta_deg"]) < 0.05
+    calibration = (tmp_path / "calibration.md").read_text(encoding="utf-8")
+    assert calibration.count("| yes |") + calibration.count("| no |") == len(STUDY_ROWS)
+
+
+def test_only_the_hybrid_ekf_band_holds_the_true_temperature_under_thermal_mismatch():
+    """Under h0, r_e, c_p × 0.7 / × 1.3, EKF-UI's ±2σ_T holds the true T a few % of the time
+    (its σ_T reflects the tuning, not the model error), the hybrid EKF's ≥ 90 %."""
+    from observers.study import calibration_summary, run_calibration
+
+    rows = {"ekf-ui": ("ekf_ui", {}), "hybrid": ("hybrid_ekf", {})}
+    records = run_calibration(profiles=("paper",), rows=rows)
+    summary = {s["estimator"]: s for s in calibration_summary(records)}
+    assert not summary["ekf-ui"]["calibrated"] and summary["ekf-ui"]["worst_cover_T"] < 0.2
+    assert summary["ekf-ui"]["worst_nees_T"] > 100.0
+    assert summary["hybrid"]["calibrated"] and summary["hybrid"]["worst_nees_T"] < 2.0
 
 
 @pytest.mark.parametrize("n", [4, 5])

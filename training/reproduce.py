@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="measurement-noise seed (default 0)")
     parser.add_argument("--no-mismatch", action="store_true", help="skip the ±20 %% mismatch runs")
     parser.add_argument("--no-sweep", action="store_true", help="skip the mismatch and start-offset sweep")
+    parser.add_argument(
+        "--no-calibration", action="store_true", help="skip the ±2σ coverage of T under ±30 %% mismatch"
+    )
 
 
 def tables(rows: list[tuple[str, dict[str, dict[str, float]]]], label: str) -> tuple[str, str]:
@@ -91,6 +94,28 @@ def sweep_tables(records: list[dict]) -> tuple[str, str, str]:
                 summary.append(f"| {case} | " + " | ".join(f"{by[e]:.2f}" for e in estimators) + " |")
             summary.append("")
     return "\n".join(md) + "\n", buf.getvalue(), "\n".join(summary)
+
+
+def calibration_table(summary: list[dict]) -> str:
+    """Markdown of :func:`observers.study.calibration_summary`."""
+    from observers.study import CALIBRATION_FIELDS, CALIBRATION_SPREAD, COVERAGE_TARGET
+
+    fields = ", ".join(CALIBRATION_FIELDS)
+    lines = [
+        f"Calibration of σ_T (`sma-gym reproduce`): each of {fields} alone × (1 ± {CALIBRATION_SPREAD:g}), "
+        "paper and PWM profiles, the observers nominal and started on the truth; coverage: the share of "
+        f"steps with |T̂ − T| ≤ 2 σ_T (calibrated: the worst ≥ {COVERAGE_TARGET:g}); NEES: the mean of "
+        "(T̂ − T)²/σ_T² (1 for an honest σ). The thermal guard uses no observer's σ.",
+        "",
+        "| estimator | worst coverage | mean coverage | worst NEES | calibrated |",
+        "|---|---:|---:|---:|---|",
+    ]
+    for s in summary:
+        lines.append(
+            f"| {s['estimator']} | {s['worst_cover_T']:.3f} | {s['mean_cover_T']:.3f} "
+            f"| {s['worst_nees_T']:.3g} | {'yes' if s['calibrated'] else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def plot_figures(result, out: Path) -> list[Path]:
@@ -234,6 +259,12 @@ def run(args: argparse.Namespace) -> int:
         write_text(out / "sweep.csv", csv_text)
         write_text(out / "sweep_summary.md", summary)
         print(summary)
+    if not args.no_calibration:
+        from observers.study import calibration_summary, run_calibration
+
+        md = calibration_table(calibration_summary(run_calibration(seed=args.seed)))
+        write_text(out / "calibration.md", md)
+        print(md)
     for path in [*plot_figures(result, out), plot_transformation(transformation, out)]:
         print(f"  figure: {path}")
     print(f"done in {time.perf_counter() - start:.1f} s; tables in {out}")
