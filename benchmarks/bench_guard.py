@@ -4,7 +4,8 @@ Usage: ``PYTHONPATH=. python benchmarks/bench_guard.py [--steps N] [--repeats R]
 recorded `SMAArmEstimated-v0` episode (LQR on the staircase) into ``act`` of: the bare LQR, the
 same LQR under `controllers.guard.ThermalGuard`, and the guard around a constant law (the
 guard's own cost); and steps ``Pendulum-v1`` for scale, all in the same process, best of
-``--repeats`` runs (the CPU is shared: the least disturbed run).
+``--repeats`` runs (the CPU is shared: the least disturbed run). Then the native vector env of
+``--arms`` arms bare and under `controllers.guard.VectorThermalGuard` (µs per arm-step).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 import controllers
-from controllers.guard import ThermalGuard
+from controllers.guard import ThermalGuard, VectorThermalGuard
 from training import benchmark
 from training.scenarios import make_scenario
 
@@ -69,10 +70,23 @@ def _pendulum_us(n_steps: int, repeats: int) -> float:
     return min(times) / n_steps * 1e6
 
 
+def _vector_us(env, n_steps: int, repeats: int) -> float:
+    actions = np.random.default_rng(0).uniform(0.0, 5.0, (n_steps, env.num_envs, 1)).astype(np.float32)
+    times = []
+    for _ in range(repeats + 1):
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        times.append(time.perf_counter() - t0)
+    return min(times[1:]) / (n_steps * env.num_envs) * 1e6
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--arms", type=int, default=64)
     args = parser.parse_args(argv)
     env, pairs = _record(args.steps)
     bare = controllers.LQR.from_env(env, guard=None)
@@ -90,6 +104,15 @@ def main(argv: list[str] | None = None) -> None:
     guard = rows["constant law under ThermalGuard"] - rows["constant law"]
     ratio = guard / rows["Pendulum-v1 step"]
     print(f"\nguard alone: {guard:.2f} µs a step ({ratio:.2f}× a Pendulum-v1 step)")
+
+    def arms():
+        return gym.make_vec("sma_gym:SMAArm-v0", num_envs=args.arms, vectorization_mode="vector_entry_point")
+
+    steps = max(args.steps // 10, 10)
+    bare_us = _vector_us(arms(), steps, args.repeats)
+    guarded_us = _vector_us(VectorThermalGuard(arms()), steps, args.repeats)
+    print(f"\n| {args.arms} arms, per arm-step | µs |\n|---|---:|")
+    print(f"| native vector env | {bare_us:.3f} |\n| under VectorThermalGuard | {guarded_us:.3f} |")
 
 
 if __name__ == "__main__":

@@ -24,6 +24,10 @@ step of T_hi stays at or below the limit: V² ≤ R_min (Q_min(T_hi) + m_w c_min
 Zero volts always lowers T_hi, so the cap is always feasible. The guard assumes each episode
 starts with the wire at ambient (the env's reset), the latent heat of the martensite that the
 angle cannot see (ξ < 0.05) added to the anchor.
+
+`VectorThermalGuard` is the same guard for the N arms of a vector env (a Gymnasium
+``VectorWrapper``: it caps the actions it is given, arm by arm, in a few array operations per
+step), equal to N `ThermalGuard` bit for bit, across autoresets.
 """
 
 from __future__ import annotations
@@ -33,12 +37,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from controllers.base import read_measured_angle, unwrapped_params, voltage_action
 from sma_gym.params import SMAArmParams
 
-__all__ = ["DEFAULT_GUARD", "ThermalGuard", "UncertaintyBox", "guarded"]
+__all__ = ["DEFAULT_GUARD", "ThermalGuard", "UncertaintyBox", "VectorThermalGuard", "guarded"]
 
 DEFAULT_GUARD = "default"  # the ``guard`` value of every builder: the default UncertaintyBox
 
@@ -111,6 +117,21 @@ class _Envelope:
         power = self.loss(T) + self.mass * self.c_min * (limit - T) / self.dt
         return math.sqrt(power * self.r_min) if power > 0.0 else 0.0
 
+    # the same three on arrays (N,), operation for operation, for `VectorThermalGuard`
+    def rates(self, T: np.ndarray, V: np.ndarray) -> np.ndarray:
+        net = V * V / self.r_min - self.loss(T)
+        return net / (self.mass * np.where(net > 0.0, self.c_min, self.c_max))
+
+    def steps(self, T: np.ndarray, V: np.ndarray) -> np.ndarray:
+        f = self.rates(T, V)
+        slope = self.area * (self.h0 + self.h2 * T * (3.0 * T - 2.0 * self.t_amb)) / (self.mass * self.c_max)
+        fall = T + self.dt * f * np.maximum(0.0, 1.0 - 0.5 * slope * self.dt)
+        return np.where(f >= 0.0, T + self.dt * f, fall)
+
+    def voltage_caps(self, T: np.ndarray, limit: float) -> np.ndarray:
+        power = self.loss(T) + self.mass * self.c_min * (limit - T) / self.dt
+        return np.sqrt(np.maximum(power, 0.0) * self.r_min)
+
 
 def _corner_plants(p: SMAArmParams, spread: float) -> list[SMAArmParams]:
     factors = (1.0 - spread, 1.0 + spread)
@@ -136,7 +157,8 @@ class _Anchor:
             free = np.array([constitutive_stress(t, 1.0, q.T_amb, q) for t in theta])
             xi, sigma = np.minimum(xi, 1.0 + (held - free) / q.Omega), np.maximum(sigma, held)
         self.theta0, self.step = lo, (hi - lo) / (ANGLE_GRID - 1)
-        self.xi, self.sigma = xi.tolist(), sigma.tolist()
+        self.xi, self.sigma = xi.tolist(), sigma.tolist()  # floats: the scalar bound reads them faster
+        self.xi_table, self.sigma_table = xi, sigma
         self.angle_error, self.stress_margin = box.angle_error, box.stress_margin
         self.A_s0, self.C_A, self.a_A = p.A_s0, p.C_A, math.pi / (p.A_f - p.A_s0)
         self.latent = p.latent_heat * XI_UNSEEN / envelope.c_min
@@ -157,6 +179,40 @@ class _Anchor:
         sigma = max(self.sigma[low], self.sigma[high], self.sigma[min(high + 1, ANGLE_GRID - 1)])
         sigma += self.stress_margin
         return self.A_s0 + sigma / self.C_A + math.acos(2.0 * xi - 1.0) / self.a_A + self.latent
+
+    def bounds(self, theta: np.ndarray) -> np.ndarray:
+        """`bound` of each angle of ``theta`` (N,), operation for operation."""
+        xi_table, sigma_table = self.xi_table, self.sigma_table
+
+        def index(angle):
+            return np.clip(np.trunc((angle - self.theta0) / self.step), 0, ANGLE_GRID - 2).astype(np.intp)
+
+        high = index(theta + self.angle_error) + 1
+        xi = np.minimum(np.minimum(xi_table[high], xi_table[high - 1]), 1.0)
+        low = index(theta - self.angle_error)
+        top = np.minimum(high + 1, ANGLE_GRID - 1)
+        sigma = np.maximum(np.maximum(sigma_table[low], sigma_table[high]), sigma_table[top])
+        sigma = sigma + self.stress_margin
+        with np.errstate(invalid="ignore"):
+            bound = self.A_s0 + sigma / self.C_A + np.arccos(2.0 * xi - 1.0) / self.a_A + self.latent
+        return np.where(xi > 0.0, bound, np.inf)
+
+
+def _guard_parts(params: SMAArmParams, dt, box: UncertaintyBox | None, temperature_limit):
+    """(box, envelope, anchor, limit °C) of a guard, each checked."""
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite control period > 0 (s), got {dt!r}")
+    box = UncertaintyBox() if box is None else box
+    limit = params.T_max if temperature_limit is None else temperature_limit
+    if not (isinstance(limit, (int, float)) and math.isfinite(limit)):
+        raise ValueError(f"temperature_limit must be a finite temperature (°C), got {limit!r}")
+    envelope = _Envelope(params, box, float(dt))
+    if not limit > envelope.t_amb:
+        raise ValueError(
+            f"temperature_limit {limit} °C must be above the box's warmest room, T_amb + ambient_rise = "
+            f"{envelope.t_amb} °C"
+        )
+    return box, envelope, _Anchor(params, box, envelope), float(limit)
 
 
 class ThermalGuard:
@@ -179,21 +235,11 @@ class ThermalGuard:
         box: UncertaintyBox | None = None,
         temperature_limit: float | None = None,
     ) -> None:
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite control period > 0 (s), got {dt!r}")
-        box = UncertaintyBox() if box is None else box
-        limit = params.T_max if temperature_limit is None else temperature_limit
-        if not (isinstance(limit, (int, float)) and math.isfinite(limit)):
-            raise ValueError(f"temperature_limit must be a finite temperature (°C), got {limit!r}")
-        self.controller, self.params, self.dt, self.box = controller, params, float(dt), box
-        self.envelope = _Envelope(params, box, float(dt))
-        if not limit > self.envelope.t_amb:
-            raise ValueError(
-                f"temperature_limit {limit} °C must be above the box's warmest room, T_amb + ambient_rise = "
-                f"{self.envelope.t_amb} °C"
-            )
-        self.temperature_limit = float(limit)
-        self._anchor = _Anchor(params, box, self.envelope)
+        self.controller, self.params = controller, params
+        self.dt = float(dt) if isinstance(dt, (int, float)) else dt
+        self.box, self.envelope, self._anchor, self.temperature_limit = _guard_parts(
+            params, dt, box, temperature_limit
+        )
         self.reset()
 
     @classmethod
@@ -246,3 +292,75 @@ def guarded(controller, env, guard: UncertaintyBox | str | None = "default", tem
     if not (box is None or isinstance(box, UncertaintyBox)):
         raise TypeError(f"guard must be {DEFAULT_GUARD!r}, an UncertaintyBox or None, got {guard!r}")
     return ThermalGuard.from_env(controller, env, box=box, temperature_limit=temperature_limit)
+
+
+class VectorThermalGuard(gym.vector.VectorWrapper):
+    """`ThermalGuard` for every arm of a vector env of the `SMAArm-v0` family: ``step`` caps the
+    actions it is given, arm by arm, as N guards would (bit for bit, across autoresets).
+
+    ``env``: a vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) whose
+    ``unwrapped`` has the nominal ``params`` and ``dt``; ``box`` and ``temperature_limit`` as
+    `ThermalGuard`. The measured angle is ``info["measured_angle"]`` where the env reports it
+    (the estimated env), else the observation's first column. Each step's info gains
+    ``"guard_bound"`` (°C, the certified bound of each arm at the end of the period) and
+    ``"guard_acted"`` (whether its voltage was capped); ``requested`` and ``applied`` (V, (N,))
+    hold the last step's voltages.
+    """
+
+    def __init__(self, env, box: UncertaintyBox | None = None, temperature_limit: float | None = None):
+        super().__init__(env)
+        base = env.unwrapped
+        self.params = base.params
+        self.box, self.envelope, self._anchor, self.temperature_limit = _guard_parts(
+            base.params, base.dt, box, temperature_limit
+        )
+        n, lag = self.num_envs, self._anchor.lag_steps
+        self._window, self._slot = np.zeros((n, lag)), np.zeros(n, dtype=np.intp)
+        self.bound = np.full(n, self.envelope.t_amb)
+        self.requested, self.applied = np.zeros(n), np.zeros(n)
+        self._angle, self._ended = np.zeros(n), np.zeros(n, dtype=bool)
+        self._next_step = getattr(base, "autoreset_mode", AutoresetMode.NEXT_STEP) == AutoresetMode.NEXT_STEP
+
+    def _restart(self, rows) -> None:
+        self.bound[rows], self._window[rows], self._slot[rows] = self.envelope.t_amb, 0.0, 0
+
+    @staticmethod
+    def _measured(obs, info) -> np.ndarray:
+        angle = info["measured_angle"] if "measured_angle" in info else np.asarray(obs)[:, 0]
+        return np.asarray(angle, dtype=np.float64)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._restart(slice(None))
+        self._angle, self._ended = self._measured(obs, info), np.zeros(self.num_envs, dtype=bool)
+        return obs, info
+
+    def step(self, actions):
+        env, n = self.envelope, self.num_envs
+        requested = np.asarray(actions, dtype=np.float64).reshape(n)
+        # the lag window summed in order, as the scalar guard's sum()
+        window = self._window[:, 0].copy()
+        for j in range(1, self._window.shape[1]):
+            window += self._window[:, j]
+        bound = np.minimum(self.bound, self._anchor.bounds(self._angle) + window)
+        applied = np.minimum(np.maximum(requested, 0.0), env.v_max)
+        cap = env.voltage_caps(bound, self.temperature_limit)
+        acted = applied > cap
+        applied = np.where(acted, cap, applied)
+        resetting = self._ended if self._next_step else np.zeros(n, dtype=bool)
+        acted &= ~resetting  # an arm that resets ignores its action: the guard starts again
+        self.bound = env.steps(bound, applied)
+        rows = np.arange(n)
+        self._window[rows, self._slot] = env.dt * np.maximum(0.0, env.rates(self._anchor.A_s0, applied))
+        self._slot = (self._slot + 1) % self._window.shape[1]
+        self._restart(resetting)
+        self.requested, self.applied = requested, applied
+        obs, reward, terminated, truncated, info = self.env.step(applied.astype(np.float32).reshape(n, 1))
+        self._ended = np.logical_or(terminated, truncated)
+        if not self._next_step:
+            self._restart(self._ended)  # the arm has reset within this step
+        self._angle = self._measured(obs, info)
+        info = dict(info)
+        info["guard_bound"], info["guard_acted"] = self.bound.copy(), acted
+        info["_guard_bound"] = info["_guard_acted"] = np.ones(n, dtype=bool)
+        return obs, reward, terminated, truncated, info

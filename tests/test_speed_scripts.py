@@ -47,10 +47,11 @@ def test_quick_benchmark_writes_json_and_markdown(tmp_path):
 
 def test_controller_latency_scripts_print_their_tables(capsys):
     bench_mpc.main(["--scenario", "step-up", "--repeats", "1"])
-    bench_guard.main(["--steps", "200", "--repeats", "1"])
+    bench_guard.main(["--steps", "200", "--repeats", "1", "--arms", "4"])
     out = capsys.readouterr().out
     assert "| step-up | 1000 | wall |" in out and "| step-up | 1000 | CPU |" in out
     assert "guard alone:" in out and "| LQR under ThermalGuard |" in out
+    assert "| under VectorThermalGuard |" in out
 
 
 def test_compare_commits_worker_times_every_row_of_its_own_checkout():
