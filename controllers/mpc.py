@@ -16,7 +16,8 @@ reduced model extrapolates the transformation linearly and is far off a few °C 
 Riccati solution of the same (Q, R), so that without active constraints the first move
 is LQR's (−K x₀). The QP is solved by OSQP (sparse ADMM, one factorisation per design point
 reused every step, warm-started from the last solution, at most ``max_iter`` iterations per
-solve, so the same seed gives the same moves bit for bit). If the solver stops without a
+solve, so the same seed gives the same moves bit for bit); where the unconstrained optimum of
+the horizon meets every row it is the solution, taken without calling OSQP. If the solver stops without a
 solution, the LQR move is used with a one-step guard on the temperature row. A limit row that
 even u = 0 cannot meet over the horizon is relaxed to what u = 0 gives, so the QP
 always has a feasible point. The on-line parts (branch scheduling, aim, learnt offset b, heating
@@ -78,6 +79,7 @@ class SolveStats:
 
     solves: int = 0
     fallbacks: int = 0
+    unconstrained: int = 0  # steps whose unconstrained optimum met every row: no QP solved
     total_s: float = 0.0
     worst_s: float = 0.0
     worst_cpu_s: float = 0.0
@@ -244,10 +246,20 @@ class MPC(ScheduledStateFeedback):
             s_upper = np.maximum(stress_room - qp.s_x @ dx, qp.s_u @ lowest + 1e-6)
         else:  # far from σ_max: the rows' linear extrapolation, not the stress, would bind first
             s_upper = np.full(N, np.inf)
+        q = qp.F @ dx
+        free = qp.from_w @ -q  # the unconstrained optimum's moves (w = −q in the whitened cost)
+        if (
+            lo <= free.min() and free.max() <= hi and (qp.T_u @ free <= T_upper).all()
+            and (qp.s_u @ free <= s_upper).all()
+        ):  # fmt: skip
+            # no row binds: that optimum is the QP's solution (exactly, where OSQP stops at 1e-3)
+            self.stats.unconstrained += 1
+            self.limit_active = False
+            return op.power + float(free[0])
         l = np.concatenate([np.full(N, lo), np.full(2 * N, -np.inf)])
         u = np.concatenate([np.full(N, hi), T_upper, s_upper])
         t0, cpu0 = time.perf_counter(), time.thread_time()
-        qp.solver.update(q=qp.F @ dx, l=l * qp.row_scale, u=u * qp.row_scale)
+        qp.solver.update(q=q, l=l * qp.row_scale, u=u * qp.row_scale)
         result = qp.solve()
         elapsed, cpu = time.perf_counter() - t0, time.thread_time() - cpu0
         stats = self.stats

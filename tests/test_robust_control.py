@@ -94,6 +94,16 @@ def test_unconstrained_mpc_move_is_lqr(mpc):
         result = qp.solve()
         assert result.info.status_val in qp.solved
         assert float(qp.from_w[0] @ result.x) == pytest.approx(-float((d.K @ dx)[0]), abs=2e-3)
+        # the unconstrained optimum the law takes where no row binds (no QP solved) is −K x₀ itself
+        assert float(qp.from_w[0] @ -(qp.F @ dx)) == pytest.approx(-float((d.K @ dx)[0]), rel=1e-9, abs=1e-9)
+
+
+def test_mpc_skips_the_qp_only_where_no_row_binds(mpc):
+    """On the staircase most steps meet every row at the unconstrained optimum (no QP); where one
+    binds the QP is solved, and the moves never leave the action box or pass the limit."""
+    m, traj = run(mpc, make_scenario("staircase", scale=0.1))
+    assert mpc.stats.unconstrained > 0 and mpc.stats.solves > 0
+    assert traj.voltage.max() <= 5.0 and m["time_over_T_max_s"] == 0.0
 
 
 def test_mpc_holds_a_tightened_temperature_limit_where_lqr_passes_it():

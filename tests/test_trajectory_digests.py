@@ -114,7 +114,7 @@ CASES = {
 DIGESTS = {
     "controller-adaptive-sliding": "74aee9f766dfd9b7",
     "controller-lqr": "c3ebd223ad4f92c4",
-    "controller-mpc": "2901cce29f658c53",
+    "controller-mpc": "cc28d77c072f5951",
     "controller-pid": "ac60b108be67f620",
     "controller-pole-placement": "e863157242fc6081",
     "controller-sliding-mode": "5c65c42d9ee49019",
