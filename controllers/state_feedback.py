@@ -224,6 +224,7 @@ class ScheduledStateFeedback:
         self._branch_entry_angle: float | None = None  # θ̂ (rad) when the present branch was chosen
         self.offset = 0.0  # °C: the plant's branch minus the model's, learnt while it transforms
         self.limit_active = False  # a state limit binds the power (`controllers.mpc.MPC`): hold ∫e
+        self._design_key = None  # (θ_ref, branch) of the cached `_design_at`
 
     def _learn_offset(self, x: np.ndarray) -> None:
         """Low-pass T̂ − T_model(θ̂ + lag·ω̂) once the arm has moved 0.5° along the present branch.
@@ -257,6 +258,18 @@ class ScheduledStateFeedback:
         """The branch the law is scheduled on now."""
         return self.selector.branch
 
+    def _design_at(self, ref: float, branch: str):
+        """(K, aim, operating point) for θ_ref on ``branch``, kept while neither changes (a
+        held reference costs no interpolation)."""
+        if self._design_key != (ref, branch):
+            # aim the proportional part short of θ_ref, on the side the arm comes from: an overshoot
+            # on a branch stays until the wire crosses the hysteresis; the integrator closes the gap
+            t = self.tuning
+            aim = ref - t.approach_margin if branch == "heating" else ref + t.cooling_margin
+            self._design_key = (ref, branch)
+            self._design_cache = self.gain(ref, branch), aim, operating_point(self.params, aim, branch)
+        return self._design_cache
+
     def _reachable_reference(self, ref: float) -> float:
         """The reference the law tracks (rad): θ_ref itself (MPC clips it to its limits' range)."""
         return ref
@@ -272,12 +285,8 @@ class ScheduledStateFeedback:
         if self.selector.update(error):
             self.integral, self.offset, self._branch_entry_angle = 0.0, 0.0, None
         self._learn_offset(x)
-        K = self.gain(ref, self.branch)
-        # aim the proportional part short of θ_ref, on the side the arm comes from: an overshoot
-        # on a branch stays until the wire crosses the hysteresis; the integrator closes the gap
         t = self.tuning
-        aim = ref - t.approach_margin if self.branch == "heating" else ref + t.cooling_margin
-        op = operating_point(self.params, aim, self.branch)
+        K, aim, op = self._design_at(ref, self.branch)
         dx = np.array([x[0] - aim, x[1], x[2] - op.temperature - self.offset, self.integral])
         u_max = self.u_max
         if x[2] > self._band_start_temperature:  # inside the band: cap the heating rate (see the module doc)
