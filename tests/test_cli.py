@@ -32,6 +32,12 @@ def run_main(argv, capsys) -> tuple[int, list[str]]:
     ("argv", "command", "says"),
     [
         (["evaluate", "/nonexistent"], "evaluate", "/nonexistent: no such folder"),
+        (
+            ["evaluate", "td3"],
+            "evaluate",
+            "td3: no such folder, nor a shipped policy; expected a policy folder, a run folder of sma-gym "
+            "train or one of ppo_ekfui, td3_ekfui, td3_integral_ekfui",
+        ),
         (["evaluate", ROOT / "docs"], "evaluate", "neither a policy folder"),
         (["evaluate", POLICY, "--scenario", "foo"], "evaluate", "unknown scenario 'foo'"),
         (["evaluate", POLICY, "--scenario", ","], "evaluate", "unknown scenario ','"),
@@ -94,7 +100,8 @@ def test_console_script_prints_one_line_and_exits_2():
         timeout=120,
     )
     assert out.returncode == 2
-    assert out.stderr.splitlines() == ["sma-gym evaluate: error: /nonexistent: no such folder"]
+    (line,) = out.stderr.splitlines()
+    assert line.startswith("sma-gym evaluate: error: /nonexistent: no such folder, nor a shipped policy")
 
 
 def test_help_says_where_outputs_go():
@@ -121,6 +128,27 @@ def test_policy_folder_accepts_policy_folders_and_run_folders(tmp_path):
     (run / "best" / "policy.json").write_text("{not json")
     with pytest.raises(UsageError, match="is not a policy spec"):
         policy_folder(run)
+
+
+def test_policy_folder_finds_a_shipped_policy_by_name(tmp_path, monkeypatch):
+    """A shipped policy's name, or its benchmark label, where no such folder exists here."""
+    monkeypatch.chdir(tmp_path)
+    shipped = ROOT / "training" / "policies" / "td3_ekfui"
+    assert policy_folder(Path("td3_ekfui")) == (shipped, "td3_ekfui")
+    assert policy_folder(Path("rl-td3_ekfui")) == (shipped, "td3_ekfui")
+    (tmp_path / "td3_ekfui").mkdir()  # a folder of that name here wins, and holds no policy
+    with pytest.raises(UsageError, match="neither a policy folder"):
+        policy_folder(Path("td3_ekfui"))
+
+
+def test_evaluate_a_shipped_policy_by_name(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("stable_baselines3")
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "td3_ekfui", "--scenario", "step-up", "--scale", "0.1"]) == 0
+    out = capsys.readouterr().out
+    shipped = ROOT / "training" / "policies" / "td3_ekfui" / "policy.json"
+    assert out.startswith(f"policy: {shipped} (td3, ")
+    assert "| step-up | rl-td3_ekfui |" in out
 
 
 def test_evaluate_a_run_folder_shows_the_file_and_its_progress(tmp_path, capsys):

@@ -1,7 +1,8 @@
 """``sma-gym evaluate POLICY``: a saved policy on the benchmark's standard scenarios.
 
-POLICY is a policy folder (``training/policies/<name>``, any folder with ``policy.json``) or the
-run folder that ``sma-gym train`` prints (its ``best/`` policy); `policy_folder` resolves it.
+POLICY is a policy folder (any folder with ``policy.json``), the run folder that ``sma-gym train``
+prints (its ``best/`` policy), or the name of a shipped policy (``td3_ekfui``, a folder of
+``training/policies/``; ``rl-td3_ekfui``, its benchmark label, too); `policy_folder` resolves it.
 `evaluate_on_scenarios` runs the policy through the scenario suite (``training.scenarios``) with
 the benchmark's env and run (``training.benchmark``), so its rows equal the policy's rows of
 ``sma-gym benchmark``; ``--compare lqr`` adds classic controllers. ``--plain`` instead runs
@@ -24,7 +25,10 @@ from training.cli import UsageError, names, nonnegative_int
 from training.metrics import EpisodeSummary
 from training.runner import run_episode
 
-HELP = "evaluate a saved policy (a policy folder or a sma-gym train run folder) on the standard scenarios"
+HELP = (
+    "evaluate a saved policy (a policy folder, a sma-gym train run folder or a shipped policy's name) "
+    "on the standard scenarios"
+)
 
 
 def summarize_episode(controller: Any, env: Any, seed: int | None) -> EpisodeSummary:
@@ -72,17 +76,40 @@ def evaluate_on_scenarios(
     return results
 
 
+def shipped_policy(name: str) -> Path | None:
+    """The folder of the shipped policy ``name`` (``td3_ekfui`` or its label ``rl-td3_ekfui``),
+    or None when no shipped policy has that name."""
+    from training.benchmark import RL_PREFIX, policy_folders
+
+    shipped = policy_folders()
+    return shipped.get(name) or shipped.get(RL_PREFIX + name)
+
+
+def shipped_policy_names() -> list[str]:
+    """The names of the shipped policies (the folders of ``training/policies/``)."""
+    from training.benchmark import RL_PREFIX, policy_folders
+
+    return [label.removeprefix(RL_PREFIX) for label in policy_folders()]
+
+
 def policy_folder(path: Path) -> tuple[Path, str]:
     """(policy folder, label) of what ``path`` names: a policy folder (or its ``policy.json``) as
     is, labelled by its name; a run folder of ``sma-gym train`` by its ``best/`` policy, labelled
-    by the run's name. Anything else, or a policy folder with files missing, raises `UsageError`."""
+    by the run's name; a path that does not exist but is a shipped policy's name (`shipped_policy`)
+    by that policy. Anything else, or a policy folder with files missing, raises `UsageError`."""
     from controllers.policy import POLICY_FILE, PolicySpec
 
     path = Path(path)
     if path.name == POLICY_FILE and path.is_file():
         path = path.parent
     if not path.exists():
-        raise UsageError(f"{path}: no such folder")
+        shipped = shipped_policy(str(path))
+        if shipped is None:
+            raise UsageError(
+                f"{path}: no such folder, nor a shipped policy; expected a policy folder, a run folder of "
+                f"sma-gym train or one of {', '.join(shipped_policy_names())}"
+            )
+        path = shipped
     if (path / POLICY_FILE).is_file():
         folder, label = path, path.resolve().name
     elif (path / "best" / POLICY_FILE).is_file():
@@ -107,7 +134,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "model",
         type=Path,
         metavar="POLICY",
-        help="a policy folder (holds policy.json), or a run folder of sma-gym train (its best policy)",
+        help="a policy folder (holds policy.json), a run folder of sma-gym train (its best policy), or the "
+        f"name of a shipped policy ({', '.join(shipped_policy_names())})",
     )
     from training.benchmark import add_scenario_arguments
 
