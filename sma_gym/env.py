@@ -221,6 +221,19 @@ class Episode:
     task_seed: int | None = None
 
 
+def _time_limit_around(env: gym.Env) -> int | None:
+    """The ``max_episode_steps`` of the gymnasium TimeLimit whose call (its reset or step) is on the
+    stack around ``env``'s, the one gym.make put around it (None: no TimeLimit wraps this call).
+    A wrapper cannot be seen from the env it wraps, but its frame can."""
+    frame = sys._getframe(1)
+    while frame is not None:
+        caller = frame.f_locals.get("self")
+        if isinstance(caller, gym.wrappers.TimeLimit) and caller.unwrapped is env:
+            return int(caller._max_episode_steps)
+        frame = frame.f_back
+    return None
+
+
 def observation_space(observe_resistance: bool) -> spaces.Box:
     """The env's observation space: [θ_measured, θ_ref] (rad), and the measured resistance (Ω)
     with ``observe_resistance``."""
@@ -361,7 +374,8 @@ class SMAArmEnv(gym.Env):
     the env, given no length keyword, does not truncate by itself (its reference is drawn as far
     as the episode runs; `max_episode_steps=-1` gives endless episodes). A length keyword passed
     through `gym.make` also truncates the env there; a TimeLimit shorter than it ends the episode
-    first (a warning says so on the first reset if it exceeds the registered length).
+    first (a warning says so on the first reset: `gym.make(id, episode_seconds=150)` keeps the
+    spec's 5000 steps, `gym.make(id, episode_seconds=150, max_episode_steps=15000)` runs 150 s).
 
     ## Arguments
 
@@ -542,19 +556,19 @@ class SMAArmEnv(gym.Env):
     def _own_limit(self, first_reset: bool) -> int:
         """The step this env truncates at: its episode length, or NO_TRUNCATION when gym.make built it
         (``spec`` set) without a length keyword, so that gym.make's TimeLimit alone ends episodes.
-        Warns on the first reset when its own length exceeds the registered TimeLimit."""
+        Warns on the first reset when a TimeLimit around it (`_time_limit_around`) ends episodes
+        before its own length."""
         s = self.settings
         if self.spec is None:
             return s.max_steps
         if not s.explicit_length:
             return NO_TRUNCATION
-        registered = gym.envs.registration.registry.get(self.spec.id)
-        limit = None if registered is None else registered.max_episode_steps
-        if first_reset and limit is not None and s.max_steps > limit:
+        limit = _time_limit_around(self) if first_reset else None
+        if limit is not None and s.max_steps > limit:
             gym.logger.warn(
                 f"{self.spec.id}: the env's episode_seconds / max_episode_steps ask for {s.max_steps} "
-                f"steps, but gym.make's TimeLimit ends episodes after {limit} unless gym.make got a longer "
-                f"max_episode_steps; give the length once, as gym.make(..., max_episode_steps={s.max_steps})"
+                f"steps ({s.episode_seconds:g} s), but the TimeLimit around it ends episodes after {limit}; "
+                f"give the length once, as gym.make(..., max_episode_steps={s.max_steps})"
             )
         return s.max_steps
 

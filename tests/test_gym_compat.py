@@ -100,18 +100,37 @@ def test_an_env_length_through_gym_make_still_truncates_the_env():
     assert episode_length(env) == 30
 
 
-def test_a_length_beyond_the_registered_time_limit_warns():
-    def first_reset_warnings(env):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            env.reset(seed=0)
-            env.reset(seed=1)
-        return [str(w.message) for w in caught if "max_episode_steps" in str(w.message)]
+def first_reset_warnings(env) -> list[str]:
+    """The messages about the episode length that the first two resets of ``env`` warn."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset(seed=0)
+        env.reset(seed=1)
+    return [str(w.message) for w in caught if "max_episode_steps" in str(w.message)]
 
-    (message,) = first_reset_warnings(gym.make(ARM, episode_seconds=60.0))
-    assert "6000" in message and "gym.make(..., max_episode_steps=6000)" in message
-    assert first_reset_warnings(gym.make(ARM, episode_seconds=50.0)) == []
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_a_length_beyond_the_time_limit_warns(env_id):
+    """The warning names the TimeLimit gym.make put around the env: the spec's 5000 steps, or the
+    max_episode_steps gym.make got, and only when it is shorter than the env's own length."""
+    (message,) = first_reset_warnings(gym.make(env_id, episode_seconds=60.0))
+    assert "6000 steps (60 s)" in message and "ends episodes after 5000" in message
+    assert "gym.make(..., max_episode_steps=6000)" in message
+    (message,) = first_reset_warnings(gym.make(env_id, episode_seconds=150, max_episode_steps=10000))
+    assert "15000 steps (150 s)" in message and "ends episodes after 10000" in message
+    assert first_reset_warnings(gym.make(env_id, episode_seconds=50.0)) == []
     assert first_reset_warnings(SMAArmEnv(episode_seconds=60.0)) == []
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_a_time_limit_as_long_as_the_env_does_not_warn(env_id):
+    """gym.make(id, episode_seconds=150, max_episode_steps=15000) runs the whole 150 s, silently;
+    so does a longer TimeLimit, or none (max_episode_steps=-1)."""
+    long = gym.make(env_id, episode_seconds=150, max_episode_steps=15000)
+    assert first_reset_warnings(long) == []
+    assert first_reset_warnings(gym.make(env_id, episode_seconds=150, max_episode_steps=20000)) == []
+    assert first_reset_warnings(gym.make(env_id, episode_seconds=150, max_episode_steps=-1)) == []
+    assert episode_length(long, limit=15000) == 15000
 
 
 # --- wrappers that read the spec ----------------------------------------------------------
