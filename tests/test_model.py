@@ -43,6 +43,21 @@ def test_plant_vector_holds_the_named_quantities():
     assert np.flatnonzero(changed).tolist() == [SLOT.K_S]
 
 
+def test_each_band_sets_its_own_phase_constant():
+    """docs/model.md §2: a_A = π/(A_f − A_s°) from the heating band, a_M = π/(M_s − M_f) from the
+    cooling band. Unequal bands (10 °C heating, 8 °C cooling) tell them apart; the values are
+    written out: π/10 = 0.3141592653589793, π/8 = 0.39269908169872414."""
+    p = SMAArmParams(M_s=50.0, M_f=42.0).plant_vector()  # A_s0, A_f: 68, 78 °C
+    assert p[SLOT.A_A] == pytest.approx(0.3141592653589793, rel=1e-15)
+    assert p[SLOT.A_M] == pytest.approx(0.39269908169872414, rel=1e-15)
+    # σ/C = 1.03e8/10.3e6 = 10 °C: φ_A = a_A (83 − 68 − 10) = π/2, φ_M = a_M (56 − 42 − 10) = π/2
+    assert model_terms.phase_heating(83.0, 1.03e8, p) == pytest.approx(1.5707963267948966, rel=1e-15)
+    assert model_terms.phase_cooling(56.0, 1.03e8, p) == pytest.approx(1.5707963267948966, rel=1e-15)
+    # at φ = π/2: heating −½ ξ_M a_A = −0.3 π/10, cooling −½ (1 − ξ_A) a_M = −0.4 π/8
+    assert model.heating_slope(math.pi / 2, 0.6, p) == pytest.approx(-0.09424777960769379, rel=1e-14)
+    assert model.cooling_slope(math.pi / 2, 0.2, p) == pytest.approx(-0.15707963267948966, rel=1e-14)
+
+
 def test_terms_against_hand_values():
     # 5 V on 1.29 Ω: 19.38 W; at 100 °C: (20 + 1e-3·100²) W/(m² K) · π d l0 · 75 K
     assert model.joule_heating(5.0, PLANT) == pytest.approx(25 / 1.29, rel=1e-12)
