@@ -69,6 +69,22 @@ def test_step_response_on_a_known_signal():
     assert s05 == pytest.approx(4.0, abs=0.011)
 
 
+def test_step_response_of_a_late_drift_on_exact_sample_times():
+    """Samples every 0.25 s (exact in binary) over [0, 10) s of a step from −20° to 0°: the
+    settling times are the first sample after the last one outside the band, the steady error the
+    mean |e| over the samples of the last 2 s (t ≥ 9.75 − 2 = 7.75 s: nine of them)."""
+    t = np.arange(40) * 0.25
+    error_deg = np.full(40, 0.1)
+    error_deg[:8] = -10.0  # t = 0 … 1.75 s: outside both bands
+    error_deg[8:12] = -0.45  # t = 2 … 2.75 s: inside 0.5°, outside 2 % of 20° = 0.4°
+    error_deg[37:] = 0.3  # t = 9.25 … 9.75 s: a late drift, inside both bands
+    overshoot, s05, s2, steady = step_response(t, np.radians(error_deg), 0.0, 10.0, 0.0, math.radians(-20))
+    assert overshoot == pytest.approx(0.3, rel=1e-12)
+    assert s05 == 2.0  # the last sample outside 0.5° is at 1.75 s
+    assert s2 == 3.0  # the last sample outside 0.4° is at 2.75 s
+    assert steady == pytest.approx((6 * 0.1 + 3 * 0.3) / 9, rel=1e-12)  # 0.1667; the last 0.5 s: 0.3
+
+
 def test_staircase_holds_upward_steps_10_s_and_downward_ones_30_s():
     """Levels at 25, 60, 40, 85 and 50 % of the stroke: up, up, down, up, down."""
     s = make_scenario("staircase")
