@@ -386,6 +386,35 @@ def test_reward_reads_each_weight_by_name():
     assert state[2] > p.T_max - 95.0
 
 
+@pytest.mark.parametrize(
+    ("error", "voltage", "temperature", "terminated", "power", "expected"),
+    [
+        # 1 − 0.05/0.25 = 0.8; 0.05 (2.5/5)² = 0.0125; (110 − 120 + 20)/20 = 0.5
+        (0.05, 2.5, 110.0, False, 0.05, 0.2875),
+        # 1 − 0.1/0.25 = 0.6; 0.05 (5/5)² = 0.05; below the band: 0
+        (-0.1, 5.0, 25.0, False, 0.05, 0.55),
+        # on target; a power weight of 0.5: 0.5 (4/5)² = 0.32
+        (0.0, 4.0, 60.0, False, 0.5, 0.68),
+        # tracking term 0 beyond the scale; heat penalty capped at 1; −100 on termination
+        (0.3, 0.0, 130.0, True, 0.05, -101.0),
+        # 1 − 0.125/0.25 = 0.5; 0.05 (1/5)² = 0.002; (105 − 100)/20 = 0.25
+        (0.125, 1.0, 105.0, False, 0.05, 0.248),
+    ],
+)
+def test_reward_against_hand_values(error, voltage, temperature, terminated, power, expected):
+    """The docstring's r = w_t (1 − min(|e|/scale, 1)) − w_p (V/V_max)² − w_T clip((T − T_max +
+    band)/band, 0, 1) − w_term [terminated], worked by hand at the default weights (w_t = 1,
+    scale = 0.25 rad, band = 20 °C, w_T = 1, w_term = 100), V_max = 5 V, T_max = 120 °C; in
+    Python (the scalar env) and compiled (the vector env's kernel)."""
+    from sma_gym.env_kernel import _reward_value
+
+    w = RewardWeights(power=power)
+    args = (error, voltage, temperature, terminated)
+    assert step_reward(*args, w, 5.0, 120.0) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    terms = (w.tracking, w.tracking_scale, w.power, w.over_temperature, w.warning_band, w.termination)
+    assert _reward_value(*args, *terms, 5.0, 120.0) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
 def test_reward_prefers_tracking():
     env = SMAArmEnv(measurement_noise_std=0.0)
     env.reset(seed=0, options={"reference": -0.35})
