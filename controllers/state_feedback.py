@@ -63,6 +63,7 @@ from controllers.design_model import (
     reduce_stress,
 )
 from controllers.guard import DEFAULT_GUARD, guarded
+from sma_gym._coerce import is_finite_real
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import holding_voltage
 
@@ -140,20 +141,16 @@ class StateFeedbackTuning:
     def __post_init__(self) -> None:
         for name in ("switch_band", "integral_band", "band_heating_rate", "offset_max_rate"):
             value = getattr(self, name)
-            if not (_real(value) and value > 0):
+            if not (is_finite_real(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         for name in ("approach_margin", "cooling_margin"):
             value = getattr(self, name)
-            if not (_real(value) and 0 <= value < self.switch_band):
+            if not (is_finite_real(value) and 0 <= value < self.switch_band):
                 raise ValueError(f"{name} must be in [0, switch_band={self.switch_band}) rad, got {value!r}")
-        if self.offset_tau is not None and not (_real(self.offset_tau) and self.offset_tau > 0):
+        if self.offset_tau is not None and not (is_finite_real(self.offset_tau) and self.offset_tau > 0):
             raise ValueError(f"offset_tau must be None or a time constant > 0 (s), got {self.offset_tau!r}")
-        if not (_real(self.lag) and self.lag >= 0):
+        if not (is_finite_real(self.lag) and self.lag >= 0):
             raise ValueError(f"lag must be a finite time >= 0 (s), got {self.lag!r}")
-
-
-def _real(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 class ScheduledStateFeedback:
@@ -172,7 +169,7 @@ class ScheduledStateFeedback:
         tuning: StateFeedbackTuning | None = None,
         **overrides: Any,
     ) -> None:
-        if not (_real(dt) and dt > 0):
+        if not (is_finite_real(dt) and dt > 0):
             raise ValueError(f"dt must be a finite control period > 0 (s), got {dt!r}")
         tuning = StateFeedbackTuning() if tuning is None else tuning
         known = {f.name for f in dataclasses.fields(StateFeedbackTuning)}
@@ -414,7 +411,7 @@ class PolePlacement(ScheduledStateFeedback):
         dt_ = float(getattr(env.unwrapped, "dt", 0.01) if dt is None else dt)
         z = np.exp(s * dt_)
 
-        if robustness is not None and not (_real(robustness) and 0 < robustness < 1):
+        if robustness is not None and not (is_finite_real(robustness) and 0 < robustness < 1):
             raise ValueError(f"robustness must be None or a relative spread in (0, 1), got {robustness!r}")
 
         def gain(Phi, Gamma):

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -43,7 +42,7 @@ from observers.kernel import (
     FilterState,
     compiled,
 )
-from sma_gym._coerce import is_integer
+from sma_gym._coerce import check_temperature, is_integer, is_real
 from sma_gym.env import real_array
 from sma_gym.params import SMAArmParams, as_params
 
@@ -70,8 +69,8 @@ MAX_SUBSTEPS = 100_000  # Euler sub-steps per interval: 100 s at 1 ms, ≈ 5 ms 
 
 
 def _real(name: str, value: Any) -> float:
-    """``value`` as a float: a real number (Python or numpy scalar), not a bool, else TypeError."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    """``value`` as a float: a real number (`sma_gym._coerce.is_real`), else TypeError."""
+    if not is_real(value):
         raise TypeError(f"{name} must be a real number, got {value!r}")
     return float(value)
 
@@ -264,6 +263,7 @@ class Estimator:
             v = real_array(x0, "x0", "4 finite numbers [θ, ω, T, σ (Pa)]")
             if v.shape not in ((4,), (self.n_states,)) or not np.isfinite(v).all():
                 raise ValueError(f"x0 must be 4 finite numbers [θ, ω, T, σ (Pa)], got {x0!r}")
+            check_temperature("x0 T (°C, x0[2])", v[2])
             x[: v.shape[0]] = v
         if P0 is None:
             P = self.default_covariance()

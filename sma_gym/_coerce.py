@@ -4,17 +4,43 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
 import numpy as np
 
 T = TypeVar("T")
 
+ABSOLUTE_ZERO = -273.15  # °C
+
 
 def is_real(value: Any) -> bool:
     """A real number, Python or numpy scalar; not a bool (numpy bools are not numpy integers)."""
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def is_finite_real(value: Any) -> bool:
+    """A real number (`is_real`) that is finite; an integer too large for a float is not."""
+    if not is_real(value):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def checked_real(label: str, value: Any, ok: Callable[[float], bool], expected: str) -> float:
+    """``value`` as a float, or ValueError naming ``label``, the value and what was ``expected``
+    unless it is a finite real number for which ``ok`` holds."""
+    if not is_finite_real(value) or not ok(float(value)):
+        raise ValueError(f"{label} must be {expected}, got {value!r}")
+    return float(value)
+
+
+def check_temperature(label: str, value: Any) -> float:
+    """``value`` (°C) as a float, or ValueError naming ``label`` unless finite and above absolute zero."""
+    expected = f"a finite temperature above absolute zero ({ABSOLUTE_ZERO} °C)"
+    return checked_real(label, value, lambda t: t > ABSOLUTE_ZERO, expected)
 
 
 def is_integer(value: Any) -> bool:

@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sma_gym import physics
-from sma_gym._coerce import is_integer, is_real
+from sma_gym._coerce import checked_real, is_integer, is_real
 from sma_gym.disturbances import DisturbanceDriver, Disturbances, check_disturbances
 from sma_gym.env_kernel import (
     NOISE_CHUNK,
@@ -287,10 +287,11 @@ def new_episode(
     if "reference" in options and isinstance(options["reference"], Reference):
         reference = options["reference"]  # a whole profile θ_ref(t)
     elif "reference" in options:
-        ref = options["reference"]
-        if isinstance(ref, bool) or not isinstance(ref, (int, float, np.floating)) or not math.isfinite(ref):
-            raise ValueError(f"options['reference'] must be a finite angle in rad, got {ref!r}")
-        reference = Reference.constant(float(ref))
+        expected = "a finite angle in [-pi, pi] rad (the bounds of the observation space)"
+        ref = checked_real(
+            "options['reference']", options["reference"], lambda r: abs(r) <= math.pi, expected
+        )
+        reference = Reference.constant(ref)
     else:
         rng = np.random.default_rng(task_seed)
         reference = make_reference(settings.task, rng, reachable, p.theta_cold, settings.episode_seconds)
@@ -316,8 +317,9 @@ class SMAArmEnv(gym.Env):
     ## Action Space
 
     `Box(0, V_max, (1,), float32)`: the wire voltage (V). Values outside are clipped (see
-    `info["voltage"]`); NaN/inf or a shape other than (1,) raise `ValueError`, an action that
-    is not numbers (strings, bools, None, a dict) `TypeError`.
+    `info["voltage"]`); any real dtype is read as a float64 (np.longdouble too); NaN/inf or a
+    shape other than (1,) raise `ValueError`, an action that is not numbers (strings, bools,
+    None, a dict) `TypeError`.
 
     | Num | Action  | Min | Max         |
     |-----|---------|-----|-------------|
@@ -354,9 +356,9 @@ class SMAArmEnv(gym.Env):
     ## Starting State
 
     The cold equilibrium: θ = −0.35 rad, ω = 0, T = T_amb, σ ≈ 99.9 MPa, ξ = 1; or
-    `options["state"]`: θ in [−π, π], T above −273.15 °C, ξ in [0, 1] and σ on the integrated
-    constitutive law σ_c − E (r/l0)(θ − θ_c) + Ω (ξ − 1) + Θ (T − T_amb) of the episode's
-    parameters (`sma_gym.statics.constitutive_stress`) within 1 kPa, else `ValueError`.
+    `options["state"]`: θ in [−π, π], |ω| ≤ 2π/sim_dt, T above −273.15 °C, ξ in [0, 1] and σ on
+    the integrated constitutive law σ_c − E (r/l0)(θ − θ_c) + Ω (ξ − 1) + Θ (T − T_amb) of the
+    episode's parameters (`sma_gym.statics.constitutive_stress`) within 1 kPa, else `ValueError`.
 
     With `randomize`, the parameters are drawn first, by bounded rejection sampling: every field
     of the box uniformly (sorted field order, one draw each, from the parameter seed), redrawn
@@ -392,9 +394,9 @@ class SMAArmEnv(gym.Env):
     external torque step, impulse or white noise on the joint, a supply sag, a sensor-bias drift,
     see `sma_gym.disturbances`; then `info["disturbance"]` = [τ_ext over the last step (N m),
     supply factor over it, sensor bias of this observation (rad)]). Reset options:
-    `{"state": [θ, ω, T, σ, ξ]}`, `{"reference": θ_ref}` (a constant reference for the episode,
-    or a `sma_gym.Reference` profile). `observe_resistance` (False) and `resistance_noise_std`
-    (2e-3 Ω): the resistance sensor of the Observation Space.
+    `{"state": [θ, ω, T, σ, ξ]}`, `{"reference": θ_ref}` (a constant reference in [−π, π] rad
+    for the episode, or a `sma_gym.Reference` profile). `observe_resistance` (False) and
+    `resistance_noise_std` (2e-3 Ω): the resistance sensor of the Observation Space.
 
     Random streams: each reset draws three child seeds from `self.np_random`, one for the
     parameter draw, one for the reference and one for the measurement noise, then one per
@@ -539,8 +541,8 @@ class SMAArmEnv(gym.Env):
 
     # ------------------------------------------------------------------------------------
     def _applied_voltage(self, action) -> float:
-        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
-            v = action.item(0)  # the common case, without the float64 copy (same value)
+        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.char in "efd":
+            v = action.item(0)  # float16/32/64, the common case: a float without the float64 copy
         else:
             expected = f"a numeric array of shape (1,): the voltage in V, in [0, {self.episode_params.V_max}]"
             a = real_array(action, "action", expected)

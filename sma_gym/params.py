@@ -15,14 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from sma_gym._coerce import FieldError, check_fields, coerce_dataclass
+from sma_gym._coerce import ABSOLUTE_ZERO, FieldError, check_fields, coerce_dataclass
 from sma_gym.model_terms import SLOT, load_torque, plant_vector, wire_resistance
 
 __all__ = ["ABSOLUTE_ZERO", "PRESETS", "SMAArmParams", "as_params"]
 
-ABSOLUTE_ZERO = -273.15  # °C
-
-POSITIVE_FIELDS = ("d", "l0", "rho", "c_p", "r_e", "resistivity_ratio", "C_A", "C_M", "E", "r", "J", "V_max")
+POSITIVE_FIELDS = (
+    "d", "l0", "rho", "c_p", "r_e", "resistivity_ratio", "C_A", "C_M", "E", "r", "J", "V_max", "sigma_max",
+)  # fmt: skip
 
 # Named parameter sets: field overrides of the defaults (docs/model.md §4 gives each source).
 PRESETS: dict[str, dict[str, float]] = {
@@ -75,8 +75,9 @@ class SMAArmParams:
     | sigma_max | 172e6 | Pa | [D] | recommended maximum stress |
 
     The constructor refuses, with a `ValueError` (or `TypeError`) naming the fields and the
-    bound: a non-finite or non-real field, a size ≤ 0, A_f ≤ A_s0, M_s ≤ M_f, Ω ≥ 0, T_amb at or
-    below −273.15 °C or not below both M_f and A_s0 (the cold start must be fully martensitic),
+    bound: a non-finite or non-real field, a size ≤ 0 (sigma_max too), A_f ≤ A_s0, M_s ≤ M_f,
+    Ω ≥ 0, T_amb at or below −273.15 °C or not below both M_f and A_s0 (the cold start must be
+    fully martensitic),
     T_max ≤ T_amb, |theta_cold| ≥ π, and sigma_cold ≤ 0 (a wire in compression at the cold
     equilibrium). What RK4 at a given step can integrate is `sma_gym.statics.check_integrable`.
 

@@ -17,9 +17,9 @@ import math
 
 import numpy as np
 
-from sma_gym._coerce import FieldError
+from sma_gym._coerce import FieldError, check_temperature, checked_real
 from sma_gym.model_terms import convective_loss, heat_rate_dT, joule_heating
-from sma_gym.params import ABSOLUTE_ZERO, SMAArmParams
+from sma_gym.params import SMAArmParams
 
 __all__ = [
     "BAND_STEPS",
@@ -155,9 +155,9 @@ def reachable_range(params: SMAArmParams, margin: float = 0.05) -> np.ndarray:
     low, high = params.theta_cold + margin, hot - margin
     if not low < high:
         raise FieldError(
-            f"margin {margin} rad leaves no reachable range for these parameters "
-            f"(theta_cold={params.theta_cold}, hot angle {hot:.4f} rad; the stroke is set by "
-            f"{', '.join(STROKE_FIELDS)})",
+            f"margin {margin} rad leaves no reachable range for these parameters: expected the cold "
+            f"angle below the hot one by more than 2 × margin, got theta_cold={params.theta_cold}, hot "
+            f"angle {hot:.4f} rad (the stroke is set by {', '.join(STROKE_FIELDS)})",
             fields=STROKE_FIELDS,
             rule="a non-empty reachable range",
         )
@@ -251,8 +251,9 @@ def check_state(state, params: SMAArmParams, sim_dt: float) -> np.ndarray:
     """A start state [θ, ω, T, σ, ξ] as a fresh float64 array, or ValueError saying what is wrong.
 
     θ in [−π, π] (the observable angles), T above −273.15 °C and where RK4 at ``sim_dt`` is
-    stable, ξ in [0, 1], and σ on the integrated constitutive law (:func:`constitutive_stress`)
-    within STATE_SIGMA_TOL = 1 kPa plus 1e-9 of the law's largest term.
+    stable, |ω| ≤ 2π/sim_dt (at most a turn per RK4 step), ξ in [0, 1], and σ on the integrated
+    constitutive law (:func:`constitutive_stress`) within STATE_SIGMA_TOL = 1 kPa plus 1e-9 of
+    the law's largest term.
     """
     try:
         x = np.array(state, dtype=np.float64)
@@ -260,11 +261,16 @@ def check_state(state, params: SMAArmParams, sim_dt: float) -> np.ndarray:
         x = None
     if x is None or x.shape != (5,) or not np.isfinite(x).all():
         raise ValueError(f"options['state'] must be 5 finite numbers [θ, ω, T, σ, ξ], got {state!r}")
-    theta, _, T, sigma, xi = (float(v) for v in x)
+    theta, omega, T, sigma, xi = (float(v) for v in x)
     if not -math.pi <= theta <= math.pi:
         raise ValueError(f"options['state'] θ must be in [-pi, pi] rad, got {theta}")
-    if not T > ABSOLUTE_ZERO:
-        raise ValueError(f"options['state'] T must be above absolute zero ({ABSOLUTE_ZERO} °C), got {T}")
+    check_temperature("options['state'] T", T)
+    max_omega = 2.0 * math.pi / sim_dt
+    checked_real(
+        "options['state'] ω", omega, lambda w: abs(w) <= max_omega,
+        f"an angular speed within ±2π/sim_dt = ±{max_omega:.6g} rad/s (faster, the arm crosses all of "
+        f"[-pi, pi] in one RK4 step of sim_dt={sim_dt} s)",
+    )  # fmt: skip
     if not 0.0 <= xi <= 1.0:
         raise ValueError(f"options['state'] ξ must be in [0, 1], got {xi}")
     expected = constitutive_stress(theta, xi, T, params)

@@ -25,6 +25,7 @@ from observers.vector import BatchedObserver
 from observers.wrapper import OBSERVER_KEYWORDS, make_estimated_env
 from sma_gym import TASKS, SMAArmParams
 from sma_gym.env import SMAArmEnv
+from sma_gym.params import POSITIVE_FIELDS
 from sma_gym.statics import constitutive_stress
 from sma_gym.vector_env import SMAArmVectorEnv
 
@@ -407,4 +408,123 @@ test_estimated_env, test_estimated_env_long = fuzz_tests(
         "volts": VOLTS,
     },
     ({"env_kwargs": {}, "observer_kwargs": {"observer": ["ekf"]}, "volts": [1.0]},),
+)
+
+
+# --- refusals that name the field, the value and the bound ------------------------------------
+NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
+COLD_STATE = NOMINAL.cold_state()
+OMEGA_MAX = 2 * math.pi / 1e-3  # rad/s at the default sim_dt
+
+
+def refuses_naming(call: Callable, *words: str) -> str:
+    """``call()`` raises a ValueError of this project's code whose message holds every one of
+    ``words``; returns the message."""
+    with pytest.raises(ValueError) as err:
+        call()
+    refused(err.value, *words)
+    message = str(err.value)
+    assert all(word in message for word in words), f"{message!r} lacks one of {words}"
+    return message
+
+
+def outside(bound: float) -> st.SearchStrategy:
+    """A finite number beyond ±``bound``, or a non-finite one."""
+    beyond = st.floats(min_value=bound, exclude_min=True, allow_infinity=False)
+    return st.one_of(beyond, beyond.map(lambda v: -v), NON_FINITE)
+
+
+def nonpositive_field(name, value):
+    message = refuses_naming(lambda: SMAArmParams(**{name: value}), f"SMAArmParams.{name}")
+    assert repr(float(value)) in message
+
+
+test_nonpositive_fields, test_nonpositive_fields_long = fuzz_tests(
+    nonpositive_field,
+    {
+        "name": st.sampled_from(POSITIVE_FIELDS),
+        "value": st.one_of(st.floats(max_value=0.0, allow_infinity=False), NON_FINITE),
+    },
+    ({"name": "sigma_max", "value": -1.0}, {"name": "sigma_max", "value": 0.0}),
+)
+
+
+def non_finite_field(name, value):
+    refuses_naming(lambda: SMAArmParams(**{name: value}), f"SMAArmParams.{name}", "finite")
+
+
+test_non_finite_fields, test_non_finite_fields_long = fuzz_tests(
+    non_finite_field, {"name": st.sampled_from(FIELDS), "value": NON_FINITE}
+)
+
+
+def observer_start_temperature(name, temperature):
+    est = make_estimator(name)
+    x0 = [COLD_STATE[0], 0.0, temperature, COLD_STATE[3]]
+    message = refuses_naming(lambda: est.reset(x0=x0), "x0")
+    if math.isfinite(temperature):
+        assert "T" in message and "-273.15" in message and repr(temperature) in message
+
+
+test_observer_start_temperature, test_observer_start_temperature_long = fuzz_tests(
+    observer_start_temperature,
+    {
+        "name": st.sampled_from(sorted(ESTIMATORS)),
+        "temperature": st.one_of(st.floats(max_value=-273.15, allow_infinity=False), NON_FINITE),
+    },
+    tuple({"name": name, "temperature": -500.0} for name in sorted(ESTIMATORS)),
+)
+
+
+def reference_beyond_the_observable_angles(reference, vector):
+    env = SMAArmVectorEnv(2) if vector else SMAArmEnv()
+    message = refuses_naming(lambda: env.reset(seed=0, options={"reference": reference}), "reference")
+    assert "[-pi, pi]" in message and repr(reference) in message
+
+
+test_reference_bound, test_reference_bound_long = fuzz_tests(
+    reference_beyond_the_observable_angles,
+    {"reference": outside(math.pi), "vector": st.booleans()},
+    ({"reference": 10.0, "vector": False}, {"reference": 10.0, "vector": True}),
+)
+
+
+def start_speed(omega, vector):
+    env = SMAArmVectorEnv(2) if vector else SMAArmEnv()
+    state = [COLD_STATE[0], omega, *COLD_STATE[2:]]
+    message = refuses_naming(lambda: env.reset(seed=0, options={"state": state}), "options['state']")
+    if math.isfinite(omega):
+        assert "ω" in message and "6283.19 rad/s" in message and repr(omega) in message
+
+
+test_start_speed, test_start_speed_long = fuzz_tests(
+    start_speed,
+    {"omega": outside(OMEGA_MAX), "vector": st.booleans()},
+    (
+        {"omega": 1e300, "vector": False},
+        {"omega": -1e300, "vector": True},
+        {"omega": math.nan, "vector": False},
+    ),
+)
+
+
+def wide_float_actions(volts, dtype):
+    """An action of any float dtype, np.longdouble too, steps as its float64 value does."""
+    results = []
+    for action in (np.array([volts], dtype=dtype), np.array([volts], dtype=dtype).astype(np.float64)):
+        env = SMAArmEnv()
+        env.reset(seed=0)
+        *_, info = env.step(action)
+        results.append((info["voltage"], info["state"]))
+    assert type(results[0][0]) is float and results[0][0] == results[1][0]
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
+test_wide_float_actions, test_wide_float_actions_long = fuzz_tests(
+    wide_float_actions,
+    {
+        "volts": st.floats(-10.0, 10.0),
+        "dtype": st.sampled_from([np.longdouble, np.float16, np.float32, np.float64]),
+    },
+    ({"volts": 2.5, "dtype": np.longdouble},),
 )
