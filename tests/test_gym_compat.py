@@ -240,28 +240,48 @@ def test_human_mode_gets_gymnasiums_human_rendering(env_id):
     assert env.render_mode == "human" and env.unwrapped.render_mode == "rgb_array"
 
 
+@pytest.mark.render
 @pytest.mark.filterwarnings(HUMAN_WARNING)
 @pytest.mark.parametrize("env_id", IDS)
 def test_human_mode_shows_frames(env_id, monkeypatch):
-    pytest.importorskip("pygame")
+    """render_mode="human" opens a pygame window (SDL's dummy driver: no display needed) and shows
+    each step's frame in it, pixel for pixel the env's rgb_array frame."""
+    pygame = pytest.importorskip("pygame")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # a window without a display
     env = gym.make(env_id, render_mode="human")
-    env.reset(seed=0)
-    env.step(np.array([1.0], dtype=np.float32))
-    assert env.window is not None and env.screen_size == (400, 400)
-    env.close()
+    try:
+        env.reset(seed=0)
+        shown = []
+        for _ in range(3):
+            env.step(np.array([5.0], dtype=np.float32))
+            assert env.window is not None and env.screen_size == (400, 400)
+            shown.append(pygame.surfarray.array3d(env.window).transpose(1, 0, 2))
+            np.testing.assert_array_equal(shown[-1], env.unwrapped.render())
+        assert not np.array_equal(shown[0], shown[-1])  # a new frame each step, not the first one kept
+        assert env.render() is None  # HumanRendering draws in step and reset
+    finally:
+        env.close()
 
 
+@pytest.mark.render
 def test_record_video_plays_in_real_time(tmp_path):
+    """RecordVideo on render_mode="rgb_array" writes an mp4 of the whole episode: 400×400 px at
+    1/dt = 100 fps, 101 frames (the reset's and each step's), its first frame the reset's."""
     moviepy = pytest.importorskip("moviepy")
     env = gym.make(ARM, render_mode="rgb_array", max_episode_steps=100)
     env = gym.wrappers.RecordVideo(env, str(tmp_path / "video"), disable_logger=True)
     assert episode_length(env) == 100
     env.close()
     (path,) = (tmp_path / "video").glob("*.mp4")
+    assert path.stat().st_size > 1000
+    first = gym.make(ARM, render_mode="rgb_array")
+    first.reset(seed=0)
     clip = moviepy.VideoFileClip(str(path))
     try:
         assert clip.fps == pytest.approx(100) and clip.duration == pytest.approx(1.01, abs=0.03)
+        assert tuple(clip.size) == (400, 400)
+        frame = clip.get_frame(0).astype(float)  # lossy: close to the rendered frame, not equal
+        assert np.abs(frame - first.render()).mean() < 8.0
     finally:
         clip.close()
 
