@@ -7,12 +7,15 @@ from importlib import import_module
 
 from gymnasium.envs.registration import register, registry
 
+from sma_gym import _kernel_cache
 from sma_gym.params import SMAArmParams
 from sma_gym.rewards import RewardWeights
 from sma_gym.tasks import DEFAULT_EPISODE_STEPS, TASKS, Reference
 
 __all__ = ["TASKS", "Reference", "RewardWeights", "SMAArmEnv", "SMAArmParams", "plot_episode"]
 __version__ = "0.1.0"
+
+_kernel_cache.configure()  # before numba compiles (or loads) any kernel
 
 ENV_IDS = ("SMAArm-v0", "SMAArmEstimated-v0")
 
