@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sma_gym import physics
-from sma_gym._coerce import is_integer, is_real
+from sma_gym._coerce import checked_real, is_integer, is_real
 from sma_gym.disturbances import DisturbanceDriver, Disturbances, check_disturbances
 from sma_gym.env_kernel import (
     NOISE_CHUNK,
@@ -228,6 +228,19 @@ class Episode:
     requested_values: np.ndarray | None = None
 
 
+def _time_limit_around(env: gym.Env) -> int | None:
+    """The ``max_episode_steps`` of the gymnasium TimeLimit whose call (its reset or step) is on the
+    stack around ``env``'s, the one gym.make put around it (None: no TimeLimit wraps this call).
+    A wrapper cannot be seen from the env it wraps, but its frame can."""
+    frame = sys._getframe(1)
+    while frame is not None:
+        caller = frame.f_locals.get("self")
+        if isinstance(caller, gym.wrappers.TimeLimit) and caller.unwrapped is env:
+            return int(caller._max_episode_steps)
+        frame = frame.f_back
+    return None
+
+
 def observation_space(observe_resistance: bool) -> spaces.Box:
     """The env's observation space: [θ_measured, θ_ref] (rad), and the measured resistance (Ω)
     with ``observe_resistance``."""
@@ -281,10 +294,11 @@ def new_episode(
     if "reference" in options and isinstance(options["reference"], Reference):
         reference = options["reference"]  # a whole profile θ_ref(t)
     elif "reference" in options:
-        ref = options["reference"]
-        if isinstance(ref, bool) or not isinstance(ref, (int, float, np.floating)) or not math.isfinite(ref):
-            raise ValueError(f"options['reference'] must be a finite angle in rad, got {ref!r}")
-        reference = Reference.constant(float(ref))
+        expected = "a finite angle in [-pi, pi] rad (the bounds of the observation space)"
+        ref = checked_real(
+            "options['reference']", options["reference"], lambda r: abs(r) <= math.pi, expected
+        )
+        reference = Reference.constant(ref)
     else:
         rng = np.random.default_rng(task_seed)
         reference = make_reference(settings.task, rng, reachable, p.theta_cold, settings.episode_seconds)
@@ -315,8 +329,9 @@ class SMAArmEnv(gym.Env):
     ## Action Space
 
     `Box(0, V_max, (1,), float32)`: the wire voltage (V). Values outside are clipped (see
-    `info["voltage"]`); NaN/inf or a shape other than (1,) raise `ValueError`, an action that
-    is not numbers (strings, bools, None, a dict) `TypeError`.
+    `info["voltage"]`); any real dtype is read as a float64 (np.longdouble too); NaN/inf or a
+    shape other than (1,) raise `ValueError`, an action that is not numbers (strings, bools,
+    None, a dict) `TypeError`.
 
     | Num | Action  | Min | Max         |
     |-----|---------|-----|-------------|
@@ -353,9 +368,9 @@ class SMAArmEnv(gym.Env):
     ## Starting State
 
     The cold equilibrium: θ = −0.35 rad, ω = 0, T = T_amb, σ ≈ 99.9 MPa, ξ = 1; or
-    `options["state"]`: θ in [−π, π], T above −273.15 °C, ξ in [0, 1] and σ on the integrated
-    constitutive law σ_c − E (r/l0)(θ − θ_c) + Ω (ξ − 1) + Θ (T − T_amb) of the episode's
-    parameters (`sma_gym.statics.constitutive_stress`) within 1 kPa, else `ValueError`.
+    `options["state"]`: θ in [−π, π], |ω| ≤ 2π/sim_dt, T above −273.15 °C, ξ in [0, 1] and σ on
+    the integrated constitutive law σ_c − E (r/l0)(θ − θ_c) + Ω (ξ − 1) + Θ (T − T_amb) of the
+    episode's parameters (`sma_gym.statics.constitutive_stress`) within 1 kPa, else `ValueError`.
 
     With `randomize`, the parameters are drawn first, by bounded rejection sampling: every field
     of the box uniformly (sorted field order, one draw each, from the parameter seed), redrawn
@@ -373,7 +388,8 @@ class SMAArmEnv(gym.Env):
     the env, given no length keyword, does not truncate by itself (its reference is drawn as far
     as the episode runs; `max_episode_steps=-1` gives endless episodes). A length keyword passed
     through `gym.make` also truncates the env there; a TimeLimit shorter than it ends the episode
-    first (a warning says so on the first reset if it exceeds the registered length).
+    first (a warning says so on the first reset: `gym.make(id, episode_seconds=150)` keeps the
+    spec's 5000 steps, `gym.make(id, episode_seconds=150, max_episode_steps=15000)` runs 150 s).
 
     ## Arguments
 
@@ -395,9 +411,9 @@ class SMAArmEnv(gym.Env):
     wire at or below T_max, `sma_gym.reach.steady_range`; then `info["reference_requested"]`,
     the reference before the clip (rad), and `info["reference_governed"]`, whether it was
     clipped; the observation and the reward carry the clipped one). Reset options:
-    `{"state": [θ, ω, T, σ, ξ]}`, `{"reference": θ_ref}` (a constant reference for the episode,
-    or a `sma_gym.Reference` profile). `observe_resistance` (False) and `resistance_noise_std`
-    (2e-3 Ω): the resistance sensor of the Observation Space.
+    `{"state": [θ, ω, T, σ, ξ]}`, `{"reference": θ_ref}` (a constant reference in [−π, π] rad
+    for the episode, or a `sma_gym.Reference` profile). `observe_resistance` (False) and
+    `resistance_noise_std` (2e-3 Ω): the resistance sensor of the Observation Space.
 
     Random streams: each reset draws three child seeds from `self.np_random`, one for the
     parameter draw, one for the reference and one for the measurement noise, then one per
@@ -546,8 +562,8 @@ class SMAArmEnv(gym.Env):
 
     # ------------------------------------------------------------------------------------
     def _applied_voltage(self, action) -> float:
-        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
-            v = action.item(0)  # the common case, without the float64 copy (same value)
+        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.char in "efd":
+            v = action.item(0)  # float16/32/64, the common case: a float without the float64 copy
         else:
             expected = f"a numeric array of shape (1,): the voltage in V, in [0, {self.episode_params.V_max}]"
             a = real_array(action, "action", expected)
@@ -563,19 +579,19 @@ class SMAArmEnv(gym.Env):
     def _own_limit(self, first_reset: bool) -> int:
         """The step this env truncates at: its episode length, or NO_TRUNCATION when gym.make built it
         (``spec`` set) without a length keyword, so that gym.make's TimeLimit alone ends episodes.
-        Warns on the first reset when its own length exceeds the registered TimeLimit."""
+        Warns on the first reset when a TimeLimit around it (`_time_limit_around`) ends episodes
+        before its own length."""
         s = self.settings
         if self.spec is None:
             return s.max_steps
         if not s.explicit_length:
             return NO_TRUNCATION
-        registered = gym.envs.registration.registry.get(self.spec.id)
-        limit = None if registered is None else registered.max_episode_steps
-        if first_reset and limit is not None and s.max_steps > limit:
+        limit = _time_limit_around(self) if first_reset else None
+        if limit is not None and s.max_steps > limit:
             gym.logger.warn(
                 f"{self.spec.id}: the env's episode_seconds / max_episode_steps ask for {s.max_steps} "
-                f"steps, but gym.make's TimeLimit ends episodes after {limit} unless gym.make got a longer "
-                f"max_episode_steps; give the length once, as gym.make(..., max_episode_steps={s.max_steps})"
+                f"steps ({s.episode_seconds:g} s), but the TimeLimit around it ends episodes after {limit}; "
+                f"give the length once, as gym.make(..., max_episode_steps={s.max_steps})"
             )
         return s.max_steps
 

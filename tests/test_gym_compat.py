@@ -100,18 +100,37 @@ def test_an_env_length_through_gym_make_still_truncates_the_env():
     assert episode_length(env) == 30
 
 
-def test_a_length_beyond_the_registered_time_limit_warns():
-    def first_reset_warnings(env):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            env.reset(seed=0)
-            env.reset(seed=1)
-        return [str(w.message) for w in caught if "max_episode_steps" in str(w.message)]
+def first_reset_warnings(env) -> list[str]:
+    """The messages about the episode length that the first two resets of ``env`` warn."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset(seed=0)
+        env.reset(seed=1)
+    return [str(w.message) for w in caught if "max_episode_steps" in str(w.message)]
 
-    (message,) = first_reset_warnings(gym.make(ARM, episode_seconds=60.0))
-    assert "6000" in message and "gym.make(..., max_episode_steps=6000)" in message
-    assert first_reset_warnings(gym.make(ARM, episode_seconds=50.0)) == []
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_a_length_beyond_the_time_limit_warns(env_id):
+    """The warning names the TimeLimit gym.make put around the env: the spec's 5000 steps, or the
+    max_episode_steps gym.make got, and only when it is shorter than the env's own length."""
+    (message,) = first_reset_warnings(gym.make(env_id, episode_seconds=60.0))
+    assert "6000 steps (60 s)" in message and "ends episodes after 5000" in message
+    assert "gym.make(..., max_episode_steps=6000)" in message
+    (message,) = first_reset_warnings(gym.make(env_id, episode_seconds=150, max_episode_steps=10000))
+    assert "15000 steps (150 s)" in message and "ends episodes after 10000" in message
+    assert first_reset_warnings(gym.make(env_id, episode_seconds=50.0)) == []
     assert first_reset_warnings(SMAArmEnv(episode_seconds=60.0)) == []
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_a_time_limit_as_long_as_the_env_does_not_warn(env_id):
+    """gym.make(id, episode_seconds=150, max_episode_steps=15000) runs the whole 150 s, silently;
+    so does a longer TimeLimit, or none (max_episode_steps=-1)."""
+    long = gym.make(env_id, episode_seconds=150, max_episode_steps=15000)
+    assert first_reset_warnings(long) == []
+    assert first_reset_warnings(gym.make(env_id, episode_seconds=150, max_episode_steps=20000)) == []
+    assert first_reset_warnings(gym.make(env_id, episode_seconds=150, max_episode_steps=-1)) == []
+    assert episode_length(long, limit=15000) == 15000
 
 
 # --- wrappers that read the spec ----------------------------------------------------------
@@ -221,28 +240,48 @@ def test_human_mode_gets_gymnasiums_human_rendering(env_id):
     assert env.render_mode == "human" and env.unwrapped.render_mode == "rgb_array"
 
 
+@pytest.mark.render
 @pytest.mark.filterwarnings(HUMAN_WARNING)
 @pytest.mark.parametrize("env_id", IDS)
 def test_human_mode_shows_frames(env_id, monkeypatch):
-    pytest.importorskip("pygame")
+    """render_mode="human" opens a pygame window (SDL's dummy driver: no display needed) and shows
+    each step's frame in it, pixel for pixel the env's rgb_array frame."""
+    pygame = pytest.importorskip("pygame")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # a window without a display
     env = gym.make(env_id, render_mode="human")
-    env.reset(seed=0)
-    env.step(np.array([1.0], dtype=np.float32))
-    assert env.window is not None and env.screen_size == (400, 400)
-    env.close()
+    try:
+        env.reset(seed=0)
+        shown = []
+        for _ in range(3):
+            env.step(np.array([5.0], dtype=np.float32))
+            assert env.window is not None and env.screen_size == (400, 400)
+            shown.append(pygame.surfarray.array3d(env.window).transpose(1, 0, 2))
+            np.testing.assert_array_equal(shown[-1], env.unwrapped.render())
+        assert not np.array_equal(shown[0], shown[-1])  # a new frame each step, not the first one kept
+        assert env.render() is None  # HumanRendering draws in step and reset
+    finally:
+        env.close()
 
 
+@pytest.mark.render
 def test_record_video_plays_in_real_time(tmp_path):
+    """RecordVideo on render_mode="rgb_array" writes an mp4 of the whole episode: 400×400 px at
+    1/dt = 100 fps, 101 frames (the reset's and each step's), its first frame the reset's."""
     moviepy = pytest.importorskip("moviepy")
     env = gym.make(ARM, render_mode="rgb_array", max_episode_steps=100)
     env = gym.wrappers.RecordVideo(env, str(tmp_path / "video"), disable_logger=True)
     assert episode_length(env) == 100
     env.close()
     (path,) = (tmp_path / "video").glob("*.mp4")
+    assert path.stat().st_size > 1000
+    first = gym.make(ARM, render_mode="rgb_array")
+    first.reset(seed=0)
     clip = moviepy.VideoFileClip(str(path))
     try:
         assert clip.fps == pytest.approx(100) and clip.duration == pytest.approx(1.01, abs=0.03)
+        assert tuple(clip.size) == (400, 400)
+        frame = clip.get_frame(0).astype(float)  # lossy: close to the rendered frame, not equal
+        assert np.abs(frame - first.render()).mean() < 8.0
     finally:
         clip.close()
 
