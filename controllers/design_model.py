@@ -6,7 +6,8 @@ Everything comes from the plant's own code: operating points from the quasi-stat
 (:func:`sma_gym.model.jacobian`) with the transformation branch held active.
 The phase fraction ξ is algebraic on a held branch (it follows T and σ), so the design state is
 ``x = [θ (rad), ω (rad/s), T (°C), σ (Pa)]`` and the input is the electrical power variable
-``u = V²`` (V²), in which the plant is affine.
+``u = V²`` (V²), in which the plant is affine. `state_space` exports a linearisation as a
+python-control ``StateSpace`` with named signals, continuous or sampled with a zero-order hold.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sma_gym import model
+from sma_gym._coerce import is_real
 from sma_gym.model import MARTENSITE
 from sma_gym.params import SMAArmParams
 from sma_gym.quasi_static import quasi_static_loop
@@ -31,6 +33,7 @@ __all__ = [
     "linearise",
     "operating_point",
     "reduce_stress",
+    "state_space",
 ]
 
 BRANCHES = ("heating", "cooling")
@@ -189,3 +192,50 @@ def reduce_stress(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]
         ]
     )
     return Ar, np.array([[0.0], [0.0], [B[2, 0]]])
+
+
+STATE_NAMES = ("theta", "omega", "T", "sigma")  # rad, rad/s, °C, Pa
+
+
+def state_space(
+    params: SMAArmParams | None = None,
+    theta: float | None = None,
+    *,
+    branch: str = "heating",
+    op: OperatingPoint | None = None,
+    dt: float | None = None,
+    reduced: bool = False,
+):
+    """The plant linearised at a rest point as a python-control ``StateSpace``.
+
+    The rest point is ``op`` (an `OperatingPoint`, any T, σ, ξ, memory and holding power), else
+    the rest point at angle ``theta`` (rad; None: mid-stroke) on the major loop's ``branch``
+    ("heating" or "cooling"), with the branch held active (`linearise`). States ``theta`` (rad),
+    ``omega`` (rad/s), ``T`` (°C), ``sigma`` (Pa), or without ``sigma`` when ``reduced`` (σ
+    eliminated by `reduce_stress`: the model the `controllers.LQR` and `controllers.PolePlacement`
+    gains are designed on); input ``u`` = V² (V², the deviation from the holding power); output
+    ``theta`` (rad). The signals are deviations from the rest point. Continuous time, or sampled
+    with a zero-order hold over ``dt`` (s) (``control.c2d(..., method='zoh')``, scipy's path).
+    """
+    import control
+
+    params = SMAArmParams() if params is None else params
+    if op is None:
+        if theta is None:
+            curve = branch_curve(params, check_branch(branch))
+            theta = 0.5 * float(curve.theta[0] + curve.theta[-1])
+        op = operating_point(params, theta, branch)
+    elif theta is not None:
+        raise ValueError(f"give theta or op, not both (theta={theta!r}, op={op!r})")
+    if dt is not None and not (is_real(dt) and 0 < dt < math.inf):
+        raise ValueError(f"dt must be None (continuous) or a sampling period > 0 (s), got {dt!r}")
+    A, B = linearise(params, op)
+    if reduced:
+        A, B = reduce_stress(A, B)
+    n = A.shape[0]
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    name = f"sma_arm_{op.branch}"
+    sys = control.ss(A, B, C, np.zeros((1, 1)), states=list(STATE_NAMES[:n]), inputs=["u"], outputs=["theta"],
+                     name=name)  # fmt: skip
+    return sys if dt is None else control.c2d(sys, float(dt), method="zoh", name=name)
