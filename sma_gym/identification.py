@@ -144,7 +144,7 @@ def _check_columns(columns: Mapping[str, np.ndarray], source: str, p: SMAArmPara
     if t.size < 2:
         raise LogError(f"{source}: {t.size} data row(s); expected at least {MIN_SECONDS:g} s of rows")
     steps = np.diff(t)
-    dt = float(np.median(steps))
+    dt = float(f"{np.median(steps):.9g}")  # 0.01, not the 0.009999999999999787 of a difference
     if not dt > 0:
         raise LogError(f"{source}: time_s must increase, median step {dt!r} s")
     bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * dt)

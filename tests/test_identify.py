@@ -87,6 +87,7 @@ def test_the_thermal_fields_combine_without_a_resistance_and_separate_with_it():
     assert with_r.params.c_p == pytest.approx(900.0, rel=0.01)
 
 
+@pytest.mark.slow
 def test_a_fit_on_an_unseen_plant_predicts_a_held_out_profile(tmp_path):
     # plants the project has not seen: the six default fields drawn within ±20 %
     nominal = SMAArmParams()

@@ -39,6 +39,8 @@ COMMANDS = {
     "evaluate": "training.evaluate",
     "reproduce": "training.reproduce",
     "sweep": "training.sweep",
+    "record": "training.record",
+    "identify": "training.identify",
 }
 EPILOG = (
     "Outputs go under the current directory unless --out names another folder: results/benchmark/, "
