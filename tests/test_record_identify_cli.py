@@ -136,3 +136,23 @@ def test_record_runs_a_controller_on_a_scenario(tmp_path):
     assert np.degrees(recorded.truth["true_theta_rad"][-1] - recorded.truth["true_theta_rad"][0]) > 15.0
     errors = prediction_errors(SMAArmParams(), recorded)  # open-loop replay of the closed-loop voltages
     assert errors["angle_rmse_deg"] < 0.1 and errors["T_rmse_C"] < 1e-9
+
+
+def test_record_designs_a_classic_law_on_a_model_and_draws_plants(tmp_path, capsys):
+    model = tmp_path / "model.json"
+    model.write_text(json.dumps({"h0": 24.0}))
+    log = tmp_path / "lqr.csv"
+    argv = ["record", "--controller", "lqr", "--scenario", "step-up", "--randomize", "h0,k_s", "--seed", "4"]
+    assert main([*argv, "--model", str(model), "--out", str(log)]) == 0
+    assert "tracking RMSE" in capsys.readouterr().out
+    plant = json.loads((tmp_path / "lqr.plant.json").read_text())
+    assert set(plant) == {"h0", "k_s"} and 16.0 <= plant["h0"] <= 24.0 and 0.08 <= plant["k_s"] <= 0.12
+    with_model = log.read_bytes()
+    assert main([*argv, "--out", str(log)]) == 0  # the nominal design: another run on the same plant
+    assert json.loads((tmp_path / "lqr.plant.json").read_text()) == plant and log.read_bytes() != with_model
+    code, _, err = run_main(
+        ["record", "--controller", "rl-ppo_ekfui", "--model", model, "--out", log], capsys
+    )
+    assert code == 2 and "--model designs a classic controller" in err
+    code, _, err = run_main(["record", "--controller", "pid", "--resistance", "--out", log], capsys)
+    assert code == 2 and "open-loop runs only" in err

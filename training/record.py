@@ -8,9 +8,11 @@ identify --design-experiment`` writes) on ``SMAArm-v0``. One row per control per
 (`sma_gym.identification.LOG_COLUMNS`): ``time_s``, ``voltage_V``, ``theta_rad`` (the measured
 angle, with its sensor noise), with ``--resistance`` the measured wire resistance
 ``resistance_Ohm`` (open loop), the true state ``true_theta_rad, omega_rad_s, T_C, sigma_Pa,
-xi``, and for a scenario ``reference_rad``. The plant (``--plant`` overrides, or one drawn with
-``--randomize``) is written beside the CSV as ``<name>.plant.json``, a JSON object of its
-fields that differ from the defaults (what ``--plant`` and ``gym.make(..., params=...)`` read).
+xi``, and for a scenario ``reference_rad``. ``--model PARAMS.json`` designs a classic law and
+its EKF-UI on that model instead of the nominal one (e.g. the fit of ``sma-gym identify``).
+The plant (``--plant`` overrides, or one drawn with ``--randomize``) is written beside the CSV
+as ``<name>.plant.json``, a JSON object of its fields that differ from the defaults (what
+``--plant`` and ``gym.make(..., params=...)`` read).
 """
 
 from __future__ import annotations
@@ -50,6 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--resistance", action="store_true", help="with --voltage: log the measured resistance"
     )
     parser.add_argument("--no-guard", action="store_true", help="with --controller: run the law bare")
+    parser.add_argument(
+        "--model",
+        type=Path,
+        help="with a classic --controller: a JSON object of SMAArmParams fields that the law and its "
+        "EKF-UI are designed on (default the nominal model; e.g. the params.json of sma-gym identify)",
+    )
 
 
 def read_plant(path: Path | None) -> dict[str, float]:
@@ -182,10 +190,29 @@ def _closed_loop(args, plant: dict):
         import dataclasses
 
         scenario = dataclasses.replace(scenario, noise_std=args.noise_std)
-    controller, env = benchmark.build_controller(args.controller, scenario, None, guard)
+    if args.model is None:
+        controller, env = benchmark.build_controller(args.controller, scenario, None, guard)
+    else:  # the classic law and its EKF-UI designed on the model, as the benchmark does on the nominal one
+        if args.controller not in benchmark.CLASSIC:
+            raise UsageError(
+                f"--model designs a classic controller ({', '.join(benchmark.CLASSIC)}), "
+                f"not {args.controller}"
+            )
+        from controllers.guard import DEFAULT_GUARD
+        from sma_gym.env import SMAArmEnv
+        from sma_gym.params import SMAArmParams
+
+        model = SMAArmParams(**read_plant(args.model))
+        build = benchmark.classic_builders()[args.controller]
+        controller = build(SMAArmEnv(params=model), guard=DEFAULT_GUARD if guard else None)
+        env = benchmark.make_env(scenario, observer_params=model)
     recorder = _recorder(env, False)
-    _, traj = benchmark.run_scenario(controller, scenario, recorder, seed=args.seed)
+    metrics, traj = benchmark.run_scenario(controller, scenario, recorder, seed=args.seed)
     env.close()
+    line = f"  tracking RMSE {metrics['rmse_deg']:.2f}°"
+    if "observer_rmse_T_C" in metrics:
+        line += f", observer T RMSE {metrics['observer_rmse_T_C']:.2f} °C"
+    print(f"{line}, {metrics['status']}")
     return traj, recorder, {"reference_rad": traj.reference}
 
 
@@ -196,6 +223,11 @@ def run(args: argparse.Namespace) -> int:
     if args.resistance and args.voltage is None:
         raise UsageError("--resistance is logged on open-loop runs only (with --voltage)")
     plant = drawn_plant(read_plant(args.plant), args.randomize, args.spread, args.seed)
+    what = (
+        f"{args.controller} on {args.scenario}" if args.voltage is None else f"open loop from {args.voltage}"
+    )
+    shown = ", ".join(f"{k}={v:.6g}" for k, v in sorted(plant.items())) or "the defaults"
+    print(f"sma-gym record: {what}, seed {args.seed}, plant {shown}")
     traj, recorder, extra = _open_loop(args, plant) if args.voltage is not None else _closed_loop(args, plant)
     columns = {"time_s": traj.time, "voltage_V": traj.voltage, "theta_rad": np.array(recorder.measured)}
     if recorder.resistance:
@@ -205,10 +237,5 @@ def run(args: argparse.Namespace) -> int:
     write_columns(args.out, columns)
     plant_file = args.out.with_name(args.out.stem + ".plant.json")
     write_text(plant_file, json.dumps(plant, indent=2, sort_keys=True) + "\n")
-    what = (
-        f"{args.controller} on {args.scenario}" if args.voltage is None else f"open loop from {args.voltage}"
-    )
-    shown = ", ".join(f"{k}={v:.6g}" for k, v in sorted(plant.items())) or "the defaults"
-    print(f"sma-gym record: {what}, seed {args.seed}, plant {shown}")
     print(f"  {len(traj)} rows, peak T {traj.T.max():.1f} °C: {args.out} (plant: {plant_file})")
     return 0
