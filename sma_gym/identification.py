@@ -243,8 +243,9 @@ class FitResult:
     ``x`` log(p / p_base) (n,); ``ci_low``/``ci_high`` 95 % intervals of each field (its unit);
     ``correlation`` (n, n); ``directions``: `collinearity` of the Jacobian at the solution;
     ``rmse_deg``, ``nominal_rmse_deg``: the angle residual of the fit and of ``base``;
-    ``residual_std``: the residual's std in its units (``ANGLE_SCALE``); ``n_evaluations``,
-    ``seconds``, ``message`` of least_squares; ``used_resistance``: a logged resistance was fitted."""
+    ``residual_std``: the residual's std in its units (``ANGLE_SCALE``); ``n_evaluations``: the
+    simulations run (the Jacobian's finite differences included), ``seconds``, ``message`` of
+    least_squares; ``used_resistance``: a logged resistance was fitted."""
 
     fields: tuple[str, ...]
     base: SMAArmParams
@@ -366,7 +367,7 @@ def fit(
     return FitResult(
         fields, base, fitted, sol.x.copy(), low, high,
         correlation, directions, _rmse_deg(fitted, log), _rmse_deg(base, log),
-        math.sqrt(s2) * ANGLE_SCALE, int(sol.nfev), seconds, str(sol.message), with_r,
+        math.sqrt(s2) * ANGLE_SCALE, best[1], seconds, str(sol.message), with_r,
     )  # fmt: skip
 
 

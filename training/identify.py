@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out} is a file; expected a folder")
     print(f"sma-gym identify: {', '.join(fields)} on {args.log} ({len(log)} rows of {log.dt:g} s)")
     result = fit(log, fields, base, progress=print, use_resistance=not args.no_resistance)
-    print(f"  {result.n_evaluations} evaluations in {result.seconds:.1f} s: {result.message}")
+    print(f"  {result.n_evaluations} simulations in {result.seconds:.1f} s: {result.message}")
     report = build_report(result, log, held_out, args)
     write_outputs(args.out, result, report, log)
     print(markdown(report))
@@ -177,8 +177,8 @@ def _product(weights: dict) -> str:
 
 
 def _errors_row(label: str, e: dict) -> str:
-    t = f"{e['T_rmse_C']:.2f}" if "T_rmse_C" in e else "–"
-    o = f"{e['observer_T_rmse_C']:.2f}" if "observer_T_rmse_C" in e else "–"
+    t = f"{e['T_rmse_C']:.3f}" if "T_rmse_C" in e else "–"
+    o = f"{e['observer_T_rmse_C']:.3f}" if "observer_T_rmse_C" in e else "–"
     return f"| {label} | {e['angle_rmse_deg']:.3f} | {t} | {o} |"
 
 
