@@ -156,3 +156,26 @@ def test_record_designs_a_classic_law_on_a_model_and_draws_plants(tmp_path, caps
     assert code == 2 and "--model designs a classic controller" in err
     code, _, err = run_main(["record", "--controller", "pid", "--resistance", "--out", log], capsys)
     assert code == 2 and "open-loop runs only" in err
+
+
+def test_record_minari_needs_minari_and_writes_a_dataset(tmp_path, monkeypatch, capsys):
+    import sys
+
+    log = tmp_path / "a.csv"
+    argv = ["record", "--controller", "pid", "--scenario", "step-up", "--out", log]
+    monkeypatch.setitem(sys.modules, "minari", None)
+    code, _, err = run_main([*argv, "--minari", "sma-gym/a-v0"], capsys)
+    assert code == 2 and "--minari needs the minari package" in err and not log.exists()
+    monkeypatch.delitem(sys.modules, "minari")
+    minari = pytest.importorskip("minari")
+    pytest.importorskip("jax")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    code, _, err = run_main([*argv, "--minari", "bad"], capsys)
+    assert code == 2 and "expected an id namespace/name-vN" in err
+    assert run_main([*argv, "--minari", "sma-gym/step-up-pid-v0"], capsys)[0] == 0
+    episode = next(minari.load_dataset("sma-gym/step-up-pid-v0").iterate_episodes())
+    recorded = read_log(log)
+    assert episode.actions.shape == (1000, 1)
+    np.testing.assert_array_equal(episode.actions[:, 0].astype(np.float64), recorded.voltage)
+    code, _, err = run_main([*argv, "--minari", "sma-gym/step-up-pid-v0"], capsys)
+    assert code == 2 and "exists" in err

@@ -12,7 +12,8 @@ xi``, and for a scenario ``reference_rad``. ``--model PARAMS.json`` designs a cl
 its EKF-UI on that model instead of the nominal one (e.g. the fit of ``sma-gym identify``).
 The plant (``--plant`` overrides, or one drawn with ``--randomize``) is written beside the CSV
 as ``<name>.plant.json``, a JSON object of its fields that differ from the defaults (what
-``--plant`` and ``gym.make(..., params=...)`` read).
+``--plant`` and ``gym.make(..., params=...)`` read). ``--minari ID`` also writes the run as a
+Minari dataset (the ``minari`` extra: ``pip install 'sma-gym[minari]'``).
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--resistance", action="store_true", help="with --voltage: log the measured resistance"
     )
     parser.add_argument("--no-guard", action="store_true", help="with --controller: run the law bare")
+    parser.add_argument(
+        "--minari",
+        metavar="DATASET_ID",
+        help="also write the run as a Minari dataset (e.g. sma-gym/staircase-lqr-v0; needs minari[create])",
+    )
     parser.add_argument(
         "--model",
         type=Path,
@@ -114,10 +120,14 @@ def _recorder(env, resistance: bool):
             self.measured: list[float] = []
             self.measured_resistance: list[float] = []
 
-        def reset(self, **kwargs):
+        def reset(self, *, seed=None, options=None):
             self.measured.clear()
             self.measured_resistance.clear()
-            return self.env.reset(**kwargs)
+            inner = getattr(self.env, "pending_options", None)
+            if inner is None:
+                return self.env.reset(seed=seed, options=options)
+            inner.pending = options
+            return self.env.reset(seed=seed)
 
         def step(self, action):
             obs, reward, terminated, truncated, info = self.env.step(action)
@@ -146,6 +156,56 @@ class VoltageProfile:
         return np.array([v])
 
 
+def _minari(dataset_id: str | None):
+    """The minari module for ``--minari`` (None without it), after checking that it imports and
+    that no local dataset has that id."""
+    if dataset_id is None:
+        return None
+    try:
+        import minari
+    except ImportError as exc:
+        raise UsageError(
+            f"--minari needs the minari package ({exc}); install it with pip install 'sma-gym[minari]'"
+        ) from exc
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    try:
+        parse_dataset_id(dataset_id)
+    except (TypeError, ValueError) as exc:
+        raise UsageError(
+            f"--minari {dataset_id!r}: expected an id namespace/name-vN, e.g. sma-gym/arm-v0"
+        ) from exc
+    if dataset_id in minari.list_local_datasets():
+        raise UsageError(
+            f"--minari {dataset_id}: a local Minari dataset of that id exists; choose another id"
+        )
+    return minari
+
+
+def _collector(env, args):
+    """``env`` in a `minari.DataCollector` with ``--minari`` (actions in float64 volts), else itself.
+
+    Minari stores the reset options as attributes, which a reference profile is not: the options
+    pass beside the collector, to a wrapper under it (``pending_options``)."""
+    if args.minari is None:
+        return env
+    import gymnasium as gym
+    import minari
+    from gymnasium import spaces
+
+    class Options(gym.Wrapper):
+        pending: dict | None = None
+
+        def reset(self, *, seed=None, options=None):
+            return self.env.reset(seed=seed, options=self.pending)
+
+    space = env.action_space
+    volts = spaces.Box(space.low.astype(np.float64), space.high.astype(np.float64), dtype=np.float64)
+    collector = minari.DataCollector(Options(env), record_infos=False, action_space=volts)
+    collector.pending_options = collector.env
+    return collector
+
+
 def _open_loop(args, plant: dict):
     from controllers.policy import make_env
     from sma_gym.identification import LogError, read_voltage_profile
@@ -165,9 +225,8 @@ def _open_loop(args, plant: dict):
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(f"{args.voltage}: {exc}") from exc
-    recorder = _recorder(env, args.resistance)
+    recorder = _recorder(_collector(env, args), args.resistance)
     traj = run_episode(recorder, VoltageProfile(voltage), args.seed)
-    env.close()
     return traj, recorder, {}
 
 
@@ -206,9 +265,8 @@ def _closed_loop(args, plant: dict):
         build = benchmark.classic_builders()[args.controller]
         controller = build(SMAArmEnv(params=model), guard=DEFAULT_GUARD if guard else None)
         env = benchmark.make_env(scenario, observer_params=model)
-    recorder = _recorder(env, False)
+    recorder = _recorder(_collector(env, args), False)
     metrics, traj = benchmark.run_scenario(controller, scenario, recorder, seed=args.seed)
-    env.close()
     line = f"  tracking RMSE {metrics['rmse_deg']:.2f}°"
     if "observer_rmse_T_C" in metrics:
         line += f", observer T RMSE {metrics['observer_rmse_T_C']:.2f} °C"
@@ -222,6 +280,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.resistance and args.voltage is None:
         raise UsageError("--resistance is logged on open-loop runs only (with --voltage)")
+    minari = _minari(args.minari)
     plant = drawn_plant(read_plant(args.plant), args.randomize, args.spread, args.seed)
     what = (
         f"{args.controller} on {args.scenario}" if args.voltage is None else f"open loop from {args.voltage}"
@@ -229,6 +288,22 @@ def run(args: argparse.Namespace) -> int:
     shown = ", ".join(f"{k}={v:.6g}" for k, v in sorted(plant.items())) or "the defaults"
     print(f"sma-gym record: {what}, seed {args.seed}, plant {shown}")
     traj, recorder, extra = _open_loop(args, plant) if args.voltage is not None else _closed_loop(args, plant)
+    if minari is not None:
+        import warnings
+
+        try:
+            with warnings.catch_warnings():  # its advice to name an author, a permalink and an eval env
+                warnings.simplefilter("ignore", UserWarning)
+                dataset = recorder.env.create_dataset(
+                    args.minari, algorithm_name=what, author="sma-gym record",
+                    description=f"sma-gym record: {what}, seed {args.seed}, plant {shown}",
+                )  # fmt: skip
+        except ValueError as exc:
+            raise UsageError(f"--minari {args.minari}: {exc}") from exc
+        print(
+            f"  Minari dataset {args.minari}: {dataset.total_episodes} episode, {dataset.total_steps} steps"
+        )
+    recorder.close()
     columns = {"time_s": traj.time, "voltage_V": traj.voltage, "theta_rad": np.array(recorder.measured)}
     if recorder.resistance:
         columns["resistance_Ohm"] = np.array(recorder.measured_resistance)
