@@ -33,6 +33,7 @@ import numba
 import numpy as np
 
 from sma_gym import physics
+from sma_gym._coerce import is_real
 from sma_gym._io import write_text
 from sma_gym.model_terms import STATE, wire_resistance
 from sma_gym.params import SMAArmParams, as_params
@@ -192,6 +193,8 @@ def write_columns(path: str | Path, columns: Mapping[str, np.ndarray]) -> Path:
 
 def substeps(dt: float) -> tuple[int, float]:
     """(n, h): the RK4 steps per control period ``dt`` (s) and their length, h = dt/n <= 1 ms."""
+    if not (is_real(dt) and 0 < dt < math.inf):
+        raise ValueError(f"dt must be a finite control period > 0 (s), got {dt!r}")
     n = max(1, math.ceil(dt / MAX_SIM_DT - 1e-9))
     return n, dt / n
 
@@ -203,15 +206,11 @@ def _replay(x, memories, voltages, n_sub, h, p, out):
         out[k, :] = x
 
 
-def simulate(params: SMAArmParams, voltage: np.ndarray, dt: float, sim_dt: float | None = None) -> np.ndarray:
+def simulate(params: SMAArmParams, voltage: np.ndarray, dt: float) -> np.ndarray:
     """The true states [θ, ω, T, σ, ξ] (n, 5) after each period of ``voltage`` (V, held over
-    ``dt`` s each), from the cold equilibrium: what `SMAArmEnv` with ``params``, ``dt`` and
-    ``sim_dt`` (default: ``substeps(dt)``) records in ``info["state"]``, bit for bit."""
-    if sim_dt is None:
-        n_sub, h = substeps(dt)
-    else:
-        n_sub = round(dt / sim_dt)
-        h = dt / n_sub
+    ``dt`` s each), from the cold equilibrium: what `SMAArmEnv` with ``params``, ``dt`` and its
+    default ``sim_dt`` (1 ms, `substeps`) records in ``info["state"]``, bit for bit."""
+    n_sub, h = substeps(dt)
     p = params.plant_vector()
     x = params.cold_state()
     memories = physics.initial_memories(x, p)
@@ -221,7 +220,7 @@ def simulate(params: SMAArmParams, voltage: np.ndarray, dt: float, sim_dt: float
 
 
 # ---------------------------------------------------------------------------------------------
-def check_fields(fields: Sequence[str], base: SMAArmParams) -> tuple[str, ...]:
+def check_fit_fields(fields: Sequence[str], base: SMAArmParams) -> tuple[str, ...]:
     """``fields`` as a tuple, after checking that each names a field of `SMAArmParams` whose base
     value is > 0 (fitted in log scale), without repeats."""
     known = [f.name for f in dataclasses.fields(SMAArmParams)]
@@ -323,7 +322,7 @@ def fit(
     from scipy.optimize import least_squares
 
     base = as_params(base)
-    fields = check_fields(fields, base)
+    fields = check_fit_fields(fields, base)
     with_r = use_resistance and log.resistance is not None
     n_res = len(log) * (2 if with_r else 1)
     penalty = np.full(n_res, 1e3)
@@ -410,11 +409,11 @@ def design_experiment(
     bit for bit.
     """
     p = SMAArmParams() if params is None else params
-    if not (math.isfinite(seconds) and seconds >= MIN_SECONDS):
+    if not (is_real(seconds) and MIN_SECONDS <= seconds < math.inf):
         raise ValueError(f"seconds must be a finite length >= {MIN_SECONDS:g} s, got {seconds!r}")
+    n_sub, h = substeps(dt)
     rng = np.random.default_rng(seed)
     n_total = round(seconds / dt)
-    n_sub, h = substeps(dt)
     core = p.plant_vector()
     x = p.cold_state()
     memories = physics.initial_memories(x, core)

@@ -114,7 +114,12 @@ def test_record_identify_params_json_gym_make_round_trip(tmp_path, capsys):
     )
     printed = capsys.readouterr().out
     assert "evaluation" in printed and "cost" in printed
-    fitted = json.loads((out / "params.json").read_text())
+    fitted_bytes = (out / "params.json").read_bytes()
+    assert (
+        main([str(a) for a in ("identify", log, "--out", tmp_path / "again", "--fields", "h0,m_load")]) == 0
+    )
+    assert (tmp_path / "again" / "params.json").read_bytes() == fitted_bytes  # the same fit, bit for bit
+    fitted = json.loads(fitted_bytes)
     assert set(fitted) == {"h0", "m_load"}
     assert fitted["h0"] == pytest.approx(17.0, rel=0.01) and fitted["m_load"] == pytest.approx(
         0.033, rel=0.01

@@ -90,13 +90,13 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _fields(text: str | None, base) -> tuple[str, ...]:
-    from sma_gym.identification import DEFAULT_FIELDS, check_fields
+    from sma_gym.identification import DEFAULT_FIELDS, check_fit_fields
     from sma_gym.params import SMAArmParams
 
     known = [f.name for f in dataclasses.fields(SMAArmParams)]
     picked = DEFAULT_FIELDS if text is None else names(text, known, "--fields field")
     try:
-        return check_fields(picked, base)
+        return check_fit_fields(picked, base)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
 
