@@ -314,10 +314,12 @@ def fit(
 ) -> FitResult:
     """Fit ``fields`` of ``base`` (default the nominal params) to ``log`` (see the module doc).
 
-    ``progress`` gets one line per evaluation that lowers the cost by more than 0.01 %. The covariance of x is
-    s² (JᵀJ)⁻¹ (pseudo-inverse), J the Jacobian of the scaled residual at the solution and s²
-    its variance; the intervals are x ± 1.96 std mapped back, p_base·exp(·). The residuals of
-    a log are correlated in time, so the intervals are a lower bound on the uncertainty.
+    ``progress`` gets one line per simulation that lowers the cost by more than 0.01 %;
+    ``max_evaluations`` bounds least_squares' evaluations (its Jacobian's not counted). The
+    covariance of x is s² (JᵀJ)⁻¹ (pseudo-inverse), J the Jacobian of the scaled residual at the
+    solution and s² its variance; the intervals are x ± 1.96 std mapped back, p_base·exp(·). The
+    residuals of a log are correlated in time, so the intervals are a lower bound on the
+    uncertainty.
     """
     from scipy.optimize import least_squares
 
