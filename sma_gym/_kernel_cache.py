@@ -27,6 +27,7 @@ KERNEL_SOURCES = (
     "sma_gym/physics.py",
     "sma_gym/rewards.py",
     "sma_gym/env_kernel.py",
+    "sma_gym/identification.py",
     "observers/kernel.py",
     "observers/core.py",
     "observers/hybrid.py",
