@@ -407,6 +407,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "training/policies; a sma-gym train run folder gives rl-best and rl-final); with --robustness "
         "they join the default controllers",
     )  # fmt: skip
+    parser.add_argument(
+        "--score", action="store_true",
+        help="one normalised score per difficulty level instead (0 = zero voltage, 1 = pid; the levels "
+        "SMAArmEasy-v0, SMAArmMedium-v0, SMAArmHard-v0); writes score.md/.json",
+    )  # fmt: skip
+    parser.add_argument("--levels", help="with --score: comma-separated levels (default: easy,medium,hard)")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=5, help="with --score: seeded episodes per level (default 5)"
+    )
     add_out_argument(parser, "results/benchmark")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--no-plots", action="store_true", help="skip the per-scenario plots")

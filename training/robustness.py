@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import time
 from pathlib import Path
 
@@ -49,14 +48,9 @@ SUMMARY_COLUMNS = (
 
 def plant_box(params=None, fields=FIELDS, spread: float = SPREAD) -> dict[str, tuple[float, float]]:
     """{field: ((1 − spread) v, (1 + spread) v)} around the nominal values v of ``params``."""
-    params = benchmark.nominal_params() if params is None else params
-    if not (math.isfinite(spread) and 0 <= spread < 1):
-        raise ValueError(f"spread must be a fraction in [0, 1), got {spread!r}")
-    box = {}
-    for name in fields:
-        v = getattr(params, name)
-        box[name] = tuple(sorted((v * (1 - spread), v * (1 + spread))))
-    return box
+    from sma_gym.levels import spread_box
+
+    return spread_box(benchmark.nominal_params() if params is None else params, fields, spread)
 
 
 def draw_plants(n: int, seed: int = 0, params=None, fields=FIELDS, spread: float = SPREAD) -> list[dict]:
