@@ -156,7 +156,7 @@ class AdaptiveSlidingMode:
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.selector = BranchSelector(self.tuning.switch_band)
         self.u_max = params.V_max**2
-        self._power_per_heating_rate = params.heat_capacity * params.resistance  # V² per (°C/s)
+        self._power_per_heating_rate = params.squared_voltage_per_heating_rate
         self._band_start = heating_band_start(params)  # °C
         self.reset()
 

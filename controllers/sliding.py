@@ -80,7 +80,7 @@ class SlidingMode:
         self._band_start_temperature = heating_band_start(params) - 3.0  # °C, less 3 °C for T̂'s lag
         self.selector = BranchSelector(switch_band)
         self.u_max = params.V_max**2
-        self._power_per_heating_rate = params.heat_capacity * params.resistance  # V² per (°C/s)
+        self._power_per_heating_rate = params.squared_voltage_per_heating_rate
         self.reset()
 
     @classmethod

@@ -179,7 +179,7 @@ class ScheduledStateFeedback:
         self.tuning = dataclasses.replace(tuning, **overrides)
         # the heating band starts where the branch has made 5 % of its stroke, less 3 °C for T̂'s lag
         self._band_start_temperature = heating_band_start(params) - 3.0
-        self._power_per_heating_rate = params.heat_capacity * params.resistance  # V² per (°C/s)
+        self._power_per_heating_rate = params.squared_voltage_per_heating_rate
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.selector = BranchSelector(self.tuning.switch_band)
         self.designs = tuple(designs)

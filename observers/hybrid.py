@@ -56,6 +56,7 @@ from sma_gym.model import (
     heating_curve,
     heating_moves,
     jacobian,
+    joule_heating,
     moving_branch_on_curve,
     phase_cooling,
     phase_heating,
@@ -284,7 +285,7 @@ def system_matrix(plant_x, V, branch, memory, p, pw, A5, B5, A, steps=None, dd_b
             A[i, j] = A5[i, j] * sj / si
         A[i, MARTENSITE] += B5[i] * dpower_dxi / si
         per_watt = B5[i] / pw[SLOT.INV_R] / si  # ∂rate_i/∂q
-        A[i, HEAT_GAIN] = per_watt * V * V * p[SLOT.INV_R]
+        A[i, HEAT_GAIN] = per_watt * joule_heating(V, p)
         A[i, LOSS_GAIN] = -per_watt * convective_loss(plant_x[TEMPERATURE], p)
 
 
@@ -413,7 +414,7 @@ def predict(x, P, memory, V, settings, counts, p):
     if dd_scale > 1.0:
         gain = settings[SET_CURVATURE] * math.sqrt(dd_scale * dd_scale - 1.0) / (2.0 * dd_scale * dd_scale)
     # white noise on the Joule heating, relative: its share of the T variance per sub-step
-    heating_step = settings[SET_HEAT_NOISE] * h * V * V * p[SLOT.INV_R] * p[SLOT.INV_HEAT_CAP]
+    heating_step = settings[SET_HEAT_NOISE] * h * joule_heating(V, p) * p[SLOT.INV_HEAT_CAP]
     q_heating = heating_step * heating_step
     for _ in range(n_sub):
         for i in range(N_PLANT_STATES):

@@ -212,6 +212,12 @@ class SMAArmParams:
         """Wire heat capacity m_w c_p (J/K)."""
         return self.wire_mass * self.c_p
 
+    @property
+    def squared_voltage_per_heating_rate(self) -> float:
+        """V² (V²) that heats the wire at 1 °C/s with no loss, m_w c_p R (V² s/K): the inverse of the
+        Joule term of the heat balance, which controllers invert to turn a heating rate into V²."""
+        return self.heat_capacity * self.resistance
+
     def holding_stress(self, theta: float) -> float:
         """Wire stress (Pa) that holds the arm still at θ (rad): the load torque over A r."""
         # in Python floats: an overflow gives inf (refused by the checks), not a numpy warning

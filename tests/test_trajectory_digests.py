@@ -123,7 +123,7 @@ DIGESTS = {
     "estimator-aekf": "85fab3690666c53f",
     "estimator-ekf": "b98cf098ee7cf110",
     "estimator-ekf_ui": "f0300bcfe75e3cf5",
-    "estimator-hybrid_ekf": "1eaaafb4b141bcd2",
+    "estimator-hybrid_ekf": "14a6d8dee3754803",
     "plant": "496dce2feacb7100",
     "plant-randomised": "37c25b80c4fbdc07",
     "statics": "85fabad21d6d5204",
