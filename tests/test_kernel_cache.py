@@ -125,3 +125,18 @@ def test_an_edit_of_an_inlined_term_reaches_the_cached_kernel(tmp_path):
     assert text.count("return V * V * p[SLOT.INV_R]") == 1
     terms.write_text(text.replace("return V * V * p[SLOT.INV_R]", "return 2.0 * V * V * p[SLOT.INV_R]"))
     assert run_python(code, tmp_path, own_environment()) == 2.0 * before  # at 25 °C: no convection
+
+
+def test_every_kernel_is_compiled_without_fastmath():
+    """fastmath would let LLVM reorder and contract floating-point operations per CPU: every
+    numba dispatcher of the kernel modules is compiled with fastmath off."""
+    from numba.core.registry import CPUDispatcher
+
+    seen = 0
+    for name in KERNEL_SOURCES:
+        module = importlib.import_module(name.removesuffix(".py").replace("/", "."))
+        for value in vars(module).values():
+            if isinstance(value, CPUDispatcher):
+                seen += 1
+                assert not value.targetoptions.get("fastmath", False), f"{name}: {value.__name__}"
+    assert seen > 20
