@@ -49,6 +49,7 @@ __all__ = [
     "pwm_voltage",
     "run_calibration",
     "run_estimator",
+    "run_resistance_study",
     "run_study",
     "run_sweep",
     "simulate_plant",
@@ -393,3 +394,49 @@ def calibration_summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "worst_nees_T": max(r["nees_T"] for r in mine), "calibrated": worst >= COVERAGE_TARGET,
         })  # fmt: skip
     return summary
+
+
+RESISTANCE_ROWS = {"EKF-UI (paper)": "ekf_ui", "EKF": "ekf", "AEKF": "aekf", "hybrid EKF": "hybrid_ekf"}
+
+
+def run_resistance_study(
+    profiles: tuple[str, ...] = SWEEP_PROFILES, seed: int = 0,
+    rows: Mapping[str, str] = RESISTANCE_ROWS, factors: tuple[float, ...] = MISMATCH_FACTORS,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """What the measured resistance buys each estimator: the study's profiles on plants with one
+    of ``CALIBRATION_FIELDS`` × each of ``factors``, through `SMAArmEstimated-v0` with
+    ``observe_resistance`` (2 mΩ noise), without and with ``resistance_power``, the observer
+    nominal and started at the cold state; per run T RMSE (°C) and σ RMSE (MPa) after
+    ``SWEEP_SKIP``, ``T``/``sigma_MPa`` without and ``T_resistance``/``sigma_MPa_resistance`` with."""
+    import gymnasium as gym
+
+    nominal = SMAArmParams()
+    records = []
+    for profile in profiles:
+        config = StudyConfig(profile=profile, seed=seed, skip=SWEEP_SKIP)
+        t = np.arange(1, round(config.seconds / config.dt) + 1) * config.dt
+        volts = PROFILES[profile](t - config.dt).astype(np.float32)
+        for name in CALIBRATION_FIELDS:
+            for factor in factors:
+                plant = nominal.replace(**{name: getattr(nominal, name) * factor})
+                for row, estimator in rows.items():
+                    figures = {}
+                    for suffix, power in (("", False), ("_resistance", True)):
+                        env = gym.make(
+                            "sma_gym:SMAArmEstimated-v0", params=plant, observer_params=nominal,
+                            observer=estimator,
+                            observe_resistance=True, resistance_power=power, task="hold", dt=config.dt,
+                            max_episode_steps=t.size, measurement_noise_std=config.noise_std,
+                            terminate_on_over_temperature=False,
+                        )  # fmt: skip
+                        env.reset(seed=seed)
+                        errors = np.zeros((t.size, 2))
+                        for k in range(t.size):
+                            *_, info = env.step(volts[k : k + 1])
+                            errors[k] = info["estimate"][2:4] - info["state"][2:4]
+                        late = errors[t > config.skip]
+                        figures[f"T{suffix}"] = float(np.sqrt(np.mean(late[:, 0] ** 2)))
+                        figures[f"sigma_MPa{suffix}"] = float(np.sqrt(np.mean(late[:, 1] ** 2)) / 1e6)
+                    case = f"{name} × {factor:g}"
+                    records.append({"profile": profile, "case": case, "estimator": row, **figures})
+    return records

@@ -306,6 +306,11 @@ class SMAArmEstimatedVectorEnv(SMAArmVectorEnv):
 
     def __init__(self, num_envs: int, *args: Any, **kwargs: Any) -> None:
         observer_kw = {key: kwargs.pop(key) for key in observer_keywords() if key in kwargs}
+        if observer_kw.get("resistance_power"):
+            raise ValueError(
+                "resistance_power is not available in the native vector env (its filters step inside the "
+                "plant's compiled loop, before the resistance is measured); use gymnasium's SyncVectorEnv"
+            )
         super().__init__(num_envs, *args, **kwargs)
         # The scalar wrapper validates the observer keywords and builds the estimator.
         env_kw = {k: v for k, v in kwargs.items() if k not in ("autoreset_mode", "max_episode_steps")}

@@ -24,10 +24,11 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from observers import kernel
+from observers import hybrid, kernel
 from observers.estimators import ESTIMATORS, make_estimator
 from observers.kernel import OBS_HIGH, OBS_LOW
 from sma_gym.env import SMAArmEnv
+from sma_gym.model_terms import SLOT, resistance_factor
 from sma_gym.params import SMAArmParams
 
 __all__ = [
@@ -44,7 +45,7 @@ def observer_keywords() -> tuple[str, ...]:
     """The keywords that go to the observer rather than the env: ``observer``,
     ``observer_params`` and every tuning field of the estimators registered now."""
     tuning = (f.name for est in ESTIMATORS.values() for f in dataclasses.fields(est.TUNING))
-    return ("observer", "observer_params", *dict.fromkeys(tuning))
+    return ("observer", "observer_params", "resistance_power", *dict.fromkeys(tuning))
 
 
 OBSERVER_KEYWORDS = observer_keywords()  # those of the built-in estimators
@@ -60,6 +61,11 @@ class EstimatedStateWrapper(gym.Wrapper):
     registered there);
     ``observer_params``: the observer's model (an ``SMAArmParams`` or a dict of overrides of the
     env's nominal ``params``; default the env's nominal params, even when the env randomises);
+    ``resistance_power``: with the env's ``observe_resistance``, the observer's Joule heating
+    uses the measured resistance instead of its model's (the power V²/R_measured each step: what
+    SMA practice does by sensing the wire's current), which removes a resistance mismatch from
+    the thermal prediction (default False: the model's resistance, the paper's observer; the
+    native vector env refuses it);
     ``**tuning``: the estimator's tuning keywords (Q, R, P0, rho, epsilon, n_substeps, gate,
     max_rejections).
     """
@@ -69,6 +75,7 @@ class EstimatedStateWrapper(gym.Wrapper):
         env: gym.Env,
         observer: str = "ekf_ui",
         observer_params: SMAArmParams | Mapping[str, Any] | None = None,
+        resistance_power: bool = False,
         **tuning: Any,
     ) -> None:
         super().__init__(env)
@@ -94,6 +101,15 @@ class EstimatedStateWrapper(gym.Wrapper):
         # the filter's arrays and compiled steps, looked up once (the step is on the hot path)
         self._filter = (state.x, state.P, state.memory)
         self._constants = self.observer.kernel.constants
+        self._power_model = None  # with resistance_power: the observer's own copy of its plant vector
+        if not isinstance(resistance_power, (bool, np.bool_)):
+            raise TypeError(f"resistance_power must be True or False, got {resistance_power!r}")
+        if resistance_power:
+            if not getattr(getattr(base, "settings", None), "observe_resistance", False):
+                raise ValueError("resistance_power needs the env's observe_resistance=True (a reading)")
+            settings, counts, model = self._constants
+            self._power_model = model.copy()
+            self._constants = (settings, counts, self._power_model)
         self._step_observe_into = self._compiled_step()
         self._estimate_and_observe = kernel.compiled(self.observer.kernel).estimate_and_observe
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
@@ -128,11 +144,25 @@ class EstimatedStateWrapper(gym.Wrapper):
         out = observation, estimate, std = _new_outputs()  # new arrays: the caller may keep them
         # Python floats (the float32 measurement and reference exactly): the types it was compiled for
         y, reference, voltage = obs.item(0), obs.item(1), float(info["voltage"])
+        if self._power_model is not None:
+            self._use_measured_resistance(obs.item(2), x)
         event = self._step_observe_into(x, P, memory, y, voltage, reference, self._constants, out)
         if event == kernel.EVENT_BAD_INPUT:
             raise ValueError(f"the measured angle must be finite, got {obs[0]!r}")
         self.observer.last_event = event
         return observation, reward, terminated, truncated, self._add_info(info, y, estimate, std, event)
+
+    def _use_measured_resistance(self, resistance: float, x: np.ndarray) -> None:
+        """Set the observer's 1/R_M so that its Joule term V²/(R_M f(ξ̂)) is V²/R_measured: f(ξ̂)
+        for an estimator that carries ξ (the hybrid EKF), 1 for those whose Joule term has none."""
+        if not resistance > 0.0:  # a reading clipped at 0 Ω: keep the last one
+            return
+        model = self._power_model
+        factor = 1.0
+        if self.observer_name == "hybrid_ekf":
+            xi = float(x[hybrid.MARTENSITE] * self.observer.kernel.state_scale[hybrid.MARTENSITE])
+            factor = resistance_factor(min(max(xi, 0.0), 1.0), model)
+        model[SLOT.INV_R] = factor / resistance
 
     @staticmethod
     def _add_info(info: dict[str, Any], measured_angle: float, estimate: np.ndarray, std: np.ndarray, event):

@@ -342,7 +342,7 @@ def test_wrapper_rejects_bad_observer_and_non_arm_envs():
 def test_reproduce_writes_figures_and_tables(tmp_path):
     from training.cli import main
 
-    assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch", "--no-sweep"]) == 0
+    assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch", "--no-sweep", "--no-resistance"]) == 0
     for name in ("fig3_states.png", "fig4_errors.png", "fig5_unknown_input.png", "rmse.md", "rmse.csv"):
         assert (tmp_path / name).stat().st_size > 0
     rows = list(csv.DictReader((tmp_path / "rmse.csv").open(encoding="utf-8")))
@@ -609,6 +609,8 @@ def test_reproduce_writes_the_sweep(tmp_path):
     from training.cli import main
 
     assert main(["reproduce", "--out", str(tmp_path), "--no-mismatch"]) == 0
+    resistance = (tmp_path / "resistance.md").read_text(encoding="utf-8")
+    assert resistance.count("| paper | r_e × 1.2 |") == 4
     rows = list(csv.DictReader((tmp_path / "sweep.csv").open(encoding="utf-8")))
     assert len(rows) == len(SWEEP_PROFILES) * len(sweep_cases()) * len(STUDY_ROWS)
     ui = {r["case"]: float(r["T"]) for r in rows if r["estimator"] == UI and r["profile"] == "paper"}

@@ -2,6 +2,7 @@
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -159,3 +160,38 @@ def test_bad_resistance_sensor_keywords_are_refused(keyword, value, error):
 
     with pytest.raises(error, match=keyword):
         SMAArmEnv(**{keyword: value})
+
+
+def test_the_measured_resistance_gives_the_observer_the_true_joule_power():
+    """With resistance_power, EKF-UI on a plant whose resistance is 20 % off its model tracks T
+    (its thermal error came from the wrong power); a convection mismatch, which the resistance
+    does not see, is left as it was; the hybrid EKF, which estimates its heat gain, stays good."""
+    from observers.study import run_resistance_study
+
+    rows = {"ekf-ui": "ekf_ui", "hybrid": "hybrid_ekf"}
+    records = run_resistance_study(profiles=("paper",), rows=rows, factors=(1.2,))
+    by = {(r["case"], r["estimator"]): r for r in records}
+    ui = by[("r_e × 1.2", "ekf-ui")]
+    assert ui["T"] > 5.0 and ui["T_resistance"] < 0.1
+    convection = by[("h0 × 1.2", "ekf-ui")]
+    assert convection["T_resistance"] == pytest.approx(convection["T"], rel=1e-3)
+    assert by[("r_e × 1.2", "hybrid")]["T_resistance"] < 1.0
+
+
+def test_resistance_power_needs_a_resistance_and_the_scalar_wrapper():
+    with pytest.raises(ValueError, match="observe_resistance"):
+        gym.make("sma_gym:SMAArmEstimated-v0", resistance_power=True)
+    with pytest.raises(TypeError, match="resistance_power"):
+        gym.make("sma_gym:SMAArmEstimated-v0", observe_resistance=True, resistance_power="yes")
+    with pytest.raises(ValueError, match="SyncVectorEnv"):
+        gym.make_vec("sma_gym:SMAArmEstimated-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                     observe_resistance=True, resistance_power=True)  # fmt: skip
+    # off, the observer and its observation are those without a resistance sensor, bit for bit
+    plain = gym.make("sma_gym:SMAArmEstimated-v0", measurement_noise_std=0.0)
+    sensed = gym.make("sma_gym:SMAArmEstimated-v0", measurement_noise_std=0.0, observe_resistance=True)
+    a, _ = plain.reset(seed=1)
+    b, _ = sensed.reset(seed=1)
+    for _ in range(300):
+        assert a.tobytes() == b.tobytes()
+        a, *_ = plain.step(np.array([3.0], np.float32))
+        b, *_ = sensed.step(np.array([3.0], np.float32))

@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-mismatch", action="store_true", help="skip the ±20 %% mismatch runs")
     parser.add_argument("--no-sweep", action="store_true", help="skip the mismatch and start-offset sweep")
     parser.add_argument(
+        "--no-resistance", action="store_true", help="skip what the measured resistance buys each observer"
+    )
+    parser.add_argument(
         "--no-calibration", action="store_true", help="skip the ±2σ coverage of T under ±30 %% mismatch"
     )
 
@@ -94,6 +97,24 @@ def sweep_tables(records: list[dict]) -> tuple[str, str, str]:
                 summary.append(f"| {case} | " + " | ".join(f"{by[e]:.2f}" for e in estimators) + " |")
             summary.append("")
     return "\n".join(md) + "\n", buf.getvalue(), "\n".join(summary)
+
+
+def resistance_table(records: list[dict]) -> str:
+    """Markdown of :func:`observers.study.run_resistance_study`."""
+    lines = [
+        "The measured resistance (`sma-gym reproduce`): T and σ RMSE after 20 s without / with "
+        "`resistance_power` (the observer's Joule heating from the measured resistance), each field "
+        "alone × 0.8 / × 1.2, the observers nominal and started at the cold state.",
+        "",
+        "| profile | plant | estimator | T RMSE °C | with R | σ RMSE MPa | with R |",
+        "|---|---|---|---:|---:|---:|---:|",
+    ]
+    for r in records:
+        lines.append(
+            f"| {r['profile']} | {r['case']} | {r['estimator']} | {r['T']:.2f} | {r['T_resistance']:.2f} "
+            f"| {r['sigma_MPa']:.2f} | {r['sigma_MPa_resistance']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def calibration_table(summary: list[dict]) -> str:
@@ -259,6 +280,12 @@ def run(args: argparse.Namespace) -> int:
         write_text(out / "sweep.csv", csv_text)
         write_text(out / "sweep_summary.md", summary)
         print(summary)
+    if not args.no_resistance:
+        from observers.study import run_resistance_study
+
+        md = resistance_table(run_resistance_study(seed=args.seed))
+        write_text(out / "resistance.md", md)
+        print(md)
     if not args.no_calibration:
         from observers.study import calibration_summary, run_calibration
 
