@@ -99,22 +99,24 @@ def sweep_tables(records: list[dict]) -> tuple[str, str, str]:
     return "\n".join(md) + "\n", buf.getvalue(), "\n".join(summary)
 
 
+def _caption_table(caption: str, head: str, align: str, rows) -> str:
+    """Markdown: ``caption``, a blank line, the header ``head`` with the alignment row ``align``,
+    then ``rows`` (each a list of cells)."""
+    lines = [caption, "", head, align, *("| " + " | ".join(cells) + " |" for cells in rows)]
+    return "\n".join(lines) + "\n"
+
+
 def resistance_table(records: list[dict]) -> str:
     """Markdown of :func:`observers.study.run_resistance_study`."""
-    lines = [
+    caption = (
         "The measured resistance (`sma-gym reproduce`): T and σ RMSE after 20 s without / with "
         "`resistance_power` (the observer's Joule heating from the measured resistance), each field "
-        "alone × 0.8 / × 1.2, the observers nominal and started at the cold state.",
-        "",
-        "| profile | plant | estimator | T RMSE °C | with R | σ RMSE MPa | with R |",
-        "|---|---|---|---:|---:|---:|---:|",
-    ]
-    for r in records:
-        lines.append(
-            f"| {r['profile']} | {r['case']} | {r['estimator']} | {r['T']:.2f} | {r['T_resistance']:.2f} "
-            f"| {r['sigma_MPa']:.2f} | {r['sigma_MPa_resistance']:.2f} |"
-        )
-    return "\n".join(lines) + "\n"
+        "alone × 0.8 / × 1.2, the observers nominal and started at the cold state."
+    )
+    rows = ([r["profile"], r["case"], r["estimator"], *(f"{r[k]:.2f}" for k in
+             ("T", "T_resistance", "sigma_MPa", "sigma_MPa_resistance"))] for r in records)  # fmt: skip
+    head = "| profile | plant | estimator | T RMSE °C | with R | σ RMSE MPa | with R |"
+    return _caption_table(caption, head, "|---|---|---|---:|---:|---:|---:|", rows)
 
 
 def calibration_table(summary: list[dict]) -> str:
@@ -122,21 +124,16 @@ def calibration_table(summary: list[dict]) -> str:
     from observers.study import CALIBRATION_FIELDS, CALIBRATION_SPREAD, COVERAGE_TARGET
 
     fields = ", ".join(CALIBRATION_FIELDS)
-    lines = [
+    caption = (
         f"Calibration of σ_T (`sma-gym reproduce`): each of {fields} alone × (1 ± {CALIBRATION_SPREAD:g}), "
         "paper and PWM profiles, the observers nominal and started on the truth; coverage: the share of "
         f"steps with |T̂ − T| ≤ 2 σ_T (calibrated: the worst ≥ {COVERAGE_TARGET:g}); NEES: the mean of "
-        "(T̂ − T)²/σ_T² (1 for an honest σ). The thermal guard uses no observer's σ.",
-        "",
-        "| estimator | worst coverage | mean coverage | worst NEES | calibrated |",
-        "|---|---:|---:|---:|---|",
-    ]
-    for s in summary:
-        lines.append(
-            f"| {s['estimator']} | {s['worst_cover_T']:.3f} | {s['mean_cover_T']:.3f} "
-            f"| {s['worst_nees_T']:.3g} | {'yes' if s['calibrated'] else 'no'} |"
-        )
-    return "\n".join(lines) + "\n"
+        "(T̂ − T)²/σ_T² (1 for an honest σ). The thermal guard uses no observer's σ."
+    )
+    rows = ([s["estimator"], f"{s['worst_cover_T']:.3f}", f"{s['mean_cover_T']:.3f}",
+             f"{s['worst_nees_T']:.3g}", "yes" if s["calibrated"] else "no"] for s in summary)  # fmt: skip
+    head = "| estimator | worst coverage | mean coverage | worst NEES | calibrated |"
+    return _caption_table(caption, head, "|---|---:|---:|---:|---|", rows)
 
 
 def plot_figures(result, out: Path) -> list[Path]:
