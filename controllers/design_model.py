@@ -28,6 +28,7 @@ from sma_gym.statics import holding_voltage
 __all__ = [
     "BRANCHES",
     "OperatingPoint",
+    "band_entry_temperature",
     "branch_curve",
     "heating_band_start",
     "linearise",
@@ -109,6 +110,15 @@ def heating_band_start(params: SMAArmParams, fraction: float = 0.05) -> float:
     curve = branch_curve(params, "heating")
     rising = curve.theta >= curve.theta[0] + fraction * (curve.theta[-1] - curve.theta[0])
     return float(curve.temperature[np.argmax(rising)])
+
+
+ESTIMATE_LAG_C = 3.0  # °C: how far T̂ may trail the wire as the heating band begins
+
+
+def band_entry_temperature(params: SMAArmParams) -> float:
+    """T̂ (°C) above which a law treats the wire as inside the heating band: where the branch has
+    made 5 % of its stroke, less ``ESTIMATE_LAG_C`` for the estimate's lag."""
+    return heating_band_start(params) - ESTIMATE_LAG_C
 
 
 @dataclass(frozen=True)

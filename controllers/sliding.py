@@ -40,7 +40,7 @@ from controllers.base import (
     unwrapped_params,
     voltage_action,
 )
-from controllers.design_model import branch_curve, heating_band_start
+from controllers.design_model import band_entry_temperature, branch_curve
 from controllers.guard import DEFAULT_GUARD, guarded
 from sma_gym.params import SMAArmParams
 from sma_gym.statics import holding_voltage
@@ -77,7 +77,7 @@ class SlidingMode:
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.eta, self.boundary, self.lag, self.lam = float(eta), float(boundary), float(lag), float(lam)
         self.min_slope = float(min_slope)
-        self._band_start_temperature = heating_band_start(params) - 3.0  # °C, less 3 °C for T̂'s lag
+        self._band_start_temperature = band_entry_temperature(params)  # °C
         self.selector = BranchSelector(switch_band)
         self.u_max = params.V_max**2
         self._power_per_heating_rate = params.squared_voltage_per_heating_rate

@@ -56,8 +56,8 @@ from controllers.base import (
 )
 from controllers.design_model import (
     BRANCHES,
+    band_entry_temperature,
     branch_curve,
-    heating_band_start,
     linearise,
     operating_point,
     reduce_stress,
@@ -177,8 +177,7 @@ class ScheduledStateFeedback:
         if unknown:
             raise ValueError(f"unknown tuning keyword(s) {unknown}; expected some of {sorted(known)}")
         self.tuning = dataclasses.replace(tuning, **overrides)
-        # the heating band starts where the branch has made 5 % of its stroke, less 3 °C for T̂'s lag
-        self._band_start_temperature = heating_band_start(params) - 3.0
+        self._band_start_temperature = band_entry_temperature(params)
         self._power_per_heating_rate = params.squared_voltage_per_heating_rate
         self.params, self.dt, self.state_key = params, float(dt), state_key
         self.selector = BranchSelector(self.tuning.switch_band)
