@@ -2,7 +2,7 @@
 
 Each shape is a thick anti-aliased segment blended onto a precomputed background, evaluated
 only inside its bounding box (a few thousand pixels instead of the whole canvas), so a frame
-costs about a millisecond: ``python benchmarks/bench_env.py`` prints ms/frame.
+costs about a millisecond: ``python speed/bench_env.py`` prints ms/frame.
 """
 
 from __future__ import annotations

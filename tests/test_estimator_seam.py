@@ -130,7 +130,7 @@ def test_its_vector_env_equals_the_scalar_envs(registered):
 
 
 def test_batched_observer_and_benchmark_pick_it_up(registered):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "speed"))
     import bench_observer
 
     batched = BatchedObserver(AlphaBeta(alpha=1.0), 4)

@@ -13,7 +13,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "speed"))
 
 import bench_guard  # noqa: E402
 import bench_mpc  # noqa: E402
@@ -64,7 +64,7 @@ def test_compare_commits_worker_times_every_row_of_its_own_checkout():
     for env in ("SMAArm-v0", "SMAArmEstimated-v0"):
         assert rows[f"vector {env} N=1 env-steps/s"] > 0 and rows[f"sync {env} N=1 env-steps/s"] > 0
     with pytest.raises(RuntimeError, match="not the sma_gym of"):  # sma_gym is this checkout's already
-        compare_commits.worker(ROOT / "benchmarks", spec)
+        compare_commits.worker(ROOT / "speed", spec)
 
 
 def test_compare_commits_table_marks_rows_slower_than_the_tolerance():

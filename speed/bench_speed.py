@@ -1,7 +1,7 @@
 """The speed benchmarks and their targets, in one process on one machine; writes ``results.json``/``.md``.
 
-Usage: ``PYTHONPATH=. python benchmarks/bench_speed.py [--repeats R] [--sizes 1 64 1024 4096]
-[--skip-ppo] [--out benchmarks/results]``. ``--quick`` runs a small version (for the tests).
+Usage: ``PYTHONPATH=. python speed/bench_speed.py [--repeats R] [--sizes 1 64 1024 4096]
+[--skip-ppo] [--out speed/results]``. ``--quick`` runs a small version (for the tests).
 
 Measured (medians over ``--repeats``; the repeats of the compared things are interleaved so
 that a busy machine slows both alike):
@@ -401,7 +401,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--skip-ppo", action="store_true")
     parser.add_argument("--skip-fresh", action="store_true")
     parser.add_argument("--quick", action="store_true", help="a small run (tests): few steps, N = 1, 64")
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--out", type=Path, default=ROOT / "speed" / "results")
     parser.add_argument(
         "--update-doc",
         type=Path,
@@ -417,7 +417,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise ValueError(f"--repeats, --scalar-steps and --sizes must be >= 1, got {args}")
 
     results: dict = {
-        "command": "python benchmarks/bench_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python speed/bench_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
         "repeats": args.repeats,
         "load_start": round(os.getloadavg()[0], 2),

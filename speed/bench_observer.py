@@ -1,6 +1,6 @@
 """Cost of the observers per step (µs), next to the environment's own step cost.
 
-Usage: ``PYTHONPATH=. python benchmarks/bench_observer.py [--steps N] [--repeats R]``. Measures,
+Usage: ``PYTHONPATH=. python speed/bench_observer.py [--steps N] [--repeats R]``. Measures,
 best of ``--repeats`` runs, on a recorded 80 s study trajectory (``observers.study``):
 
 - ``Estimator.step`` from Python (one call per control step, what a controller loop pays);

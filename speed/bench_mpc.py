@@ -1,7 +1,7 @@
 """Latency of the MPC per control step (ms): median, 95th and 99th percentile and worst, next to
 Pendulum-v1.
 
-Usage: ``PYTHONPATH=. python benchmarks/bench_mpc.py [--scenario NAME,...] [--repeats R]``. Runs
+Usage: ``PYTHONPATH=. python speed/bench_mpc.py [--scenario NAME,...] [--repeats R]``. Runs
 ``controllers.MPC.from_env`` (under its default guard, as the benchmark builds it) through each
 scenario of the benchmark and times every ``act``, update, QP solve and guard included: wall
 time, and the thread's CPU time (without what the OS gives other processes on a shared

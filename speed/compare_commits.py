@@ -1,11 +1,11 @@
 """Speed of two or more checkouts side by side, in one run: the rows of ``bench_speed.py``.
 
-Usage: ``python benchmarks/compare_commits.py [--base eca3aa2] [--refs HEAD] [--rounds 5]``.
+Usage: ``python speed/compare_commits.py [--base eca3aa2] [--refs HEAD] [--rounds 5]``.
 Each ``--base`` / ``--refs`` git ref gets a read-only worktree under ``--worktrees`` (made
 once with ``git worktree add --detach``, reused after), and the working tree itself is the
 last column ("working tree"). Every round runs one worker process per checkout, one after the
 other, each timing every row ``--repeats`` times with that checkout's ``sma_gym`` (the timing
-code of ``benchmarks/timing.py`` is the same for all; the scalar envs' repeats interleaved); a
+code of ``speed/timing.py`` is the same for all; the scalar envs' repeats interleaved); a
 row's figure is its best over repeats and rounds, so that a machine that other jobs slow down
 at times slows each checkout alike. A first round per
 checkout, not counted, fills its numba cache.
@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> dict:
     spec = {"scalar_steps": args.scalar_steps, "sizes": args.sizes, "budget": args.budget,
             "sync": args.sync, "sync_budget": args.sync_budget, "repeats": args.repeats}  # fmt: skip
     best = compare(trees, spec, args.rounds)
-    command = "python benchmarks/compare_commits.py " + " ".join(argv)
+    command = "python speed/compare_commits.py " + " ".join(argv)
     table = markdown(best, args.tolerance, command.strip())
     print(table)
     if args.out is not None:

@@ -1,6 +1,6 @@
 """Cost of the thermal guard per control step (µs), next to the law it wraps and Pendulum-v1.
 
-Usage: ``PYTHONPATH=. python benchmarks/bench_guard.py [--steps N] [--repeats R]``. Replays a
+Usage: ``PYTHONPATH=. python speed/bench_guard.py [--steps N] [--repeats R]``. Replays a
 recorded `SMAArmEstimated-v0` episode (LQR on the staircase) into ``act`` of: the bare LQR, the
 same LQR under `controllers.guard.ThermalGuard`, and the guard around a constant law (the
 guard's own cost); and steps ``Pendulum-v1`` for scale, all in the same process, best of

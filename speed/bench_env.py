@@ -1,7 +1,7 @@
 """Steps per second of SMAArm-v0 and SMAArmEstimated-v0 through ``gym.make`` next to Pendulum-v1,
 and the cost of a rendered frame.
 
-Usage: ``python benchmarks/bench_env.py [--steps N] [--repeats R] [--frames F] [--video-seconds S]``.
+Usage: ``python speed/bench_env.py [--steps N] [--repeats R] [--frames F] [--video-seconds S]``.
 Prints the median over repeats of each env's steps/s and the ratios to Pendulum-v1 — part 1 of
 ``bench_speed.py`` (same wrapper stack for every env, interleaved repeats), without writing the
 results file; then ms per ``render()`` (``render_mode="rgb_array"``) next to ms per step over F
