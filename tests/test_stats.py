@@ -1,9 +1,17 @@
 """training.stats against values computed by hand."""
 
+import math
+
 import numpy as np
 import pytest
 
-from training.stats import iqm, probability_of_improvement, stratified_bootstrap_ci, trimmed_mean
+from training.stats import (
+    iqm,
+    performance_profile,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+    trimmed_mean,
+)
 
 
 def test_iqm_cuts_a_quarter_from_each_end():
@@ -60,3 +68,11 @@ def test_probability_of_improvement_needs_the_same_tasks():
         probability_of_improvement([[1.0], [2.0]], [[1.0]])
     with pytest.raises(ValueError, match="at least one stratum"):
         probability_of_improvement([[]], [[1.0]])
+
+
+def test_performance_profile_weights_every_task_alike():
+    # task A: 4 runs, task B: 2 runs; above 0.5: A 2/4, B 1/2; above 1.5: A 1/4, B 0
+    profile = performance_profile([[0.0, 1.0, 0.2, 2.0], [1.0, 0.1]], [0.5, 1.5, 3.0])
+    np.testing.assert_allclose(profile, [0.5, 0.125, 0.0])
+    with pytest.raises(ValueError, match="thresholds"):
+        performance_profile([[1.0]], [math.nan])

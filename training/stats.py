@@ -1,4 +1,5 @@
-"""Statistics of scores over seeds: interquartile mean, stratified bootstrap CIs, P(improvement).
+"""Statistics of scores over seeds: interquartile mean, stratified bootstrap CIs, P(improvement),
+performance profiles.
 
 The aggregate measures of "Deep Reinforcement Learning at the Edge of the Statistical Precipice"
 (Agarwal et al., 2021), written out with numpy. Scores come as *strata*: one 1-D array of runs
@@ -16,6 +17,7 @@ import numpy as np
 
 __all__ = [
     "iqm",
+    "performance_profile",
     "probability_of_improvement",
     "stratified_bootstrap_ci",
     "trimmed_mean",
@@ -108,3 +110,14 @@ def probability_of_improvement(x_scores: Strata, y_scores: Strata) -> float:
     if len(xs) != len(ys):
         raise ValueError(f"x_scores has {len(xs)} tasks and y_scores {len(ys)}: expected the same tasks")
     return float(np.mean([_improvement(x, y) for x, y in zip(xs, ys, strict=True)]))
+
+
+def performance_profile(scores: Strata, thresholds: Sequence[float]) -> np.ndarray:
+    """The run-score distribution: for each threshold τ, the share of runs scoring above τ, each
+    task weighted alike (the mean over tasks of the share of that task's runs with score > τ),
+    as Agarwal et al.'s performance profiles; (len(thresholds),), non-increasing in τ."""
+    taus = np.asarray(thresholds, dtype=np.float64)
+    if taus.ndim != 1 or not taus.size or not np.isfinite(taus).all():
+        raise ValueError(f"thresholds must be a non-empty 1-D array of finite scores, got {thresholds!r}")
+    strata = _strata(scores)
+    return np.mean([(runs[:, None] > taus[None, :]).mean(axis=0) for runs in strata], axis=0)
