@@ -42,6 +42,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from controllers.base import read_measured_angle, unwrapped_params, voltage_action
+from sma_gym.model_terms import SLOT, heating_curve_temperature
 from sma_gym.params import SMAArmParams
 
 __all__ = ["DEFAULT_GUARD", "ThermalGuard", "UncertaintyBox", "VectorThermalGuard", "guarded"]
@@ -160,7 +161,8 @@ class _Anchor:
         self.xi, self.sigma = xi.tolist(), sigma.tolist()  # floats: the scalar bound reads them faster
         self.xi_table, self.sigma_table = xi, sigma
         self.angle_error, self.stress_margin = box.angle_error, box.stress_margin
-        self.A_s0, self.C_A, self.a_A = p.A_s0, p.C_A, math.pi / (p.A_f - p.A_s0)
+        self.plant = p.plant.tolist()  # floats: the scalar bound reads them faster
+        self.A_s0, self.C_A, self.a_A = p.A_s0, p.C_A, float(p.plant[SLOT.A_A])
         self.latent = p.latent_heat * XI_UNSEEN / envelope.c_min
         self.lag_steps = max(1, math.ceil(box.lag / envelope.dt))
 
@@ -178,7 +180,7 @@ class _Anchor:
         low = self._index(theta - self.angle_error)
         sigma = max(self.sigma[low], self.sigma[high], self.sigma[min(high + 1, ANGLE_GRID - 1)])
         sigma += self.stress_margin
-        return self.A_s0 + sigma / self.C_A + math.acos(2.0 * xi - 1.0) / self.a_A + self.latent
+        return heating_curve_temperature(xi, sigma, self.plant) + self.latent
 
     def bounds(self, theta: np.ndarray) -> np.ndarray:
         """`bound` of each angle of ``theta`` (N,), operation for operation."""
@@ -193,7 +195,7 @@ class _Anchor:
         top = np.minimum(high + 1, ANGLE_GRID - 1)
         sigma = np.maximum(np.maximum(sigma_table[low], sigma_table[high]), sigma_table[top])
         sigma = sigma + self.stress_margin
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"):  # the array form of model_terms.heating_curve_temperature
             bound = self.A_s0 + sigma / self.C_A + np.arccos(2.0 * xi - 1.0) / self.a_A + self.latent
         return np.where(xi > 0.0, bound, np.inf)
 

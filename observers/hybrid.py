@@ -49,11 +49,13 @@ from sma_gym.model import (
     SLOT,
     convective_loss,
     cooling_curve,
+    cooling_curve_temperature,
     cooling_moves,
     elastic_stress_rate,
     equivalent_voltage,
     heat_rate,
     heating_curve,
+    heating_curve_temperature,
     heating_moves,
     jacobian,
     joule_heating,
@@ -456,10 +458,10 @@ def inside_major_loop(temperature, stress, xi, p):
     that ξ, plus the margin (docs/model.md §2; a point outside the loop is no state of the plant).
     Unchanged inside it."""
     if xi > ENVELOPE_TOL:  # the heating curve is flat at ξ = 0: any T beyond A_f is on it
-        hottest = p[SLOT.AS0] + stress / p[SLOT.C_A] + math.acos(2.0 * xi - 1.0) / p[SLOT.A_A]
+        hottest = heating_curve_temperature(xi, stress, p)
         temperature = min(temperature, hottest + ENVELOPE_MARGIN)
     if xi < 1.0 - ENVELOPE_TOL:  # the cooling curve is flat at ξ = 1: any T below M_f is on it
-        coldest = p[SLOT.MF] + stress / p[SLOT.C_M] + math.acos(2.0 * xi - 1.0) / p[SLOT.A_M]
+        coldest = cooling_curve_temperature(xi, stress, p)
         temperature = max(temperature, coldest - ENVELOPE_MARGIN)
     return temperature
 

@@ -12,7 +12,6 @@ knows, ξ̂, the memories [ξ_M, ξ_A] and κ̂, λ̂ with their standard deviat
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -22,6 +21,7 @@ import numpy as np
 from observers import hybrid
 from observers.estimators import Estimator, KalmanTuning, _positive, substep_count
 from observers.kernel import FilterKernel, FilterState
+from sma_gym import model
 from sma_gym.model import rebase_memories
 
 __all__ = ["HYBRID_FIELDS", "HybridEKF", "HybridTuning", "hybrid_state"]
@@ -136,9 +136,7 @@ class HybridEKF(Estimator):
     def martensite_at(self, temperature: float, stress: float) -> float:
         """ξ on the major heating curve (docs/model.md §2, ξ_M = 1) at T (°C) and σ (Pa): the
         fraction of a wire heated from cold to there (1 below the band, 0 above it)."""
-        q = self.params
-        phase = math.pi / (q.A_f - q.A_s0) * (temperature - q.A_s0 - stress / q.C_A)
-        return 0.5 * (math.cos(min(max(phase, 0.0), math.pi)) + 1.0)
+        return float(model.heating_curve(temperature, stress, 1.0, self.params.plant))
 
     def reset(self, x0: Sequence[float] | None = None, P0: np.ndarray | None = None) -> np.ndarray:
         """As :meth:`Estimator.reset`; ``x0`` is ``[θ, ω, T, σ (Pa)]`` (ξ̂ on the major heating

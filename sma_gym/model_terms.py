@@ -162,6 +162,18 @@ def phase_cooling(T, sigma, p):
     return p[SLOT.A_M] * (T - p[SLOT.MF] - sigma / p[SLOT.C_M])
 
 
+def heating_curve_temperature(xi, sigma, p):
+    """T (°C) where the major heating curve (ξ_M = 1) puts ξ at stress σ (Pa): the inverse of
+    ξ = ½ (cos φ_A + 1), A_s0 + σ/C_A + acos(2ξ − 1)/a_A, for 0 ≤ ξ ≤ 1."""
+    return p[SLOT.AS0] + sigma / p[SLOT.C_A] + math.acos(2.0 * xi - 1.0) / p[SLOT.A_A]
+
+
+def cooling_curve_temperature(xi, sigma, p):
+    """T (°C) where the major cooling curve (ξ_A = 0) puts ξ at stress σ (Pa): M_f + σ/C_M +
+    acos(2ξ − 1)/a_M, for 0 ≤ ξ ≤ 1."""
+    return p[SLOT.MF] + sigma / p[SLOT.C_M] + math.acos(2.0 * xi - 1.0) / p[SLOT.A_M]
+
+
 def heating_moves(T_dot, sigma0_dot, p):
     """Whether the effective temperature T − σ/C_A rises (the heating branch's direction)."""
     return T_dot - sigma0_dot / p[SLOT.C_A] > 0.0

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_gym import physics
+from sma_gym import model, physics
 from sma_gym._coerce import is_real
 from sma_gym.model_terms import TEMPERATURE, THETA
 from sma_gym.params import SMAArmParams
@@ -49,12 +49,10 @@ def heating_rest_angle(temperature: float, params: SMAArmParams) -> float:
     ``temperature`` (°C) and held there."""
     from scipy.optimize import brentq
 
-    a_A = math.pi / (params.A_f - params.A_s0)
-
     def residual(theta: float) -> float:
         held = params.holding_stress(theta)
-        phi = min(max(a_A * (temperature - params.A_s0 - held / params.C_A), 0.0), math.pi)
-        return constitutive_stress(theta, 0.5 * (math.cos(phi) + 1.0), temperature, params) - held
+        xi = model.heating_curve(temperature, held, 1.0, params.plant)
+        return constitutive_stress(theta, xi, temperature, params) - held
 
     # ξ in [0, 1] brackets the root: the residual falls with θ and its ξ term with ξ (Ω < 0)
     lo, hi = equilibrium_angle(1.0, temperature, params), equilibrium_angle(0.0, temperature, params)
