@@ -39,7 +39,9 @@ __all__ = [
     "OracleState",
     "PrecisionReward",
     "ResidualPID",
+    "integral_space",
     "oracle_observation",
+    "precision_settings",
     "precision_terms",
 ]
 
@@ -132,15 +134,7 @@ class ErrorIntegral(gym.Wrapper):
                 raise ValueError(INTEGRAL_OUTSIDE_HISTORY)
             inner = inner.env
         self.integrator = ErrorIntegrator(limit_rad_s, time_constant_s, error_clip_rad)
-        space = env.observation_space
-        if not isinstance(space, spaces.Box) or len(space.shape) != 1 or space.shape[0] < 2:
-            raise ValueError(f"ErrorIntegral expects a flat Box observation [θ, …, θ_ref], got {space}")
-        bound = np.float32(self.integrator.limit_rad_s)
-        self.observation_space = spaces.Box(
-            np.append(space.low, -bound).astype(np.float32),
-            np.append(space.high, bound).astype(np.float32),
-            dtype=np.float32,
-        )
+        self.observation_space = integral_space(env.observation_space, self.integrator)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -149,6 +143,19 @@ class ErrorIntegral(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return self.integrator.push(obs, info), reward, terminated, truncated, info
+
+
+def integral_space(space: spaces.Space, integrator: ErrorIntegrator) -> spaces.Box:
+    """The observation box of `ErrorIntegral` over ``space`` (a flat Box [θ, …, θ_ref]): one more
+    entry, bounded by ``integrator.limit_rad_s``."""
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1 or space.shape[0] < 2:
+        raise ValueError(f"ErrorIntegral expects a flat Box observation [θ, …, θ_ref], got {space}")
+    bound = np.float32(integrator.limit_rad_s)
+    return spaces.Box(
+        np.append(space.low, -bound).astype(np.float32),
+        np.append(space.high, bound).astype(np.float32),
+        dtype=np.float32,
+    )
 
 
 class ResidualPID(gym.Wrapper):
@@ -200,6 +207,26 @@ def precision_terms(
     return inside, log_weight * (1.0 - min(shaped, 1.0))
 
 
+def precision_settings(
+    bonus: float = 0.5, tolerance_deg: float = 0.5, log_weight: float = 0.5, log_scale_deg: float = 0.5,
+    log_cap_deg: float = 10.0, hot_side_factor: float = 1.0,
+) -> tuple[float, ...]:  # fmt: skip
+    """`PrecisionReward`'s keywords checked, as the tuple of floats that `precision_terms` takes
+    after the error (a `ValueError` names a bad value)."""
+    factor = hot_side_factor
+    if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not 1.0 <= factor < math.inf:
+        raise ValueError(f"PrecisionReward hot_side_factor must be a finite number >= 1, got {factor!r}")
+    weights = {"bonus": bonus, "log_weight": log_weight}  # >= 0
+    scales = {"tolerance_deg": tolerance_deg, "log_scale_deg": log_scale_deg, "log_cap_deg": log_cap_deg}
+    for name, value in {**weights, **scales}.items():
+        number = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+        if not number or value < 0.0 or (name in scales and value == 0.0):
+            bound = ">= 0" if name in weights else "> 0"
+            raise ValueError(f"PrecisionReward {name} must be a finite number {bound}, got {value!r}")
+    terms = (bonus, tolerance_deg, log_weight, log_scale_deg, log_cap_deg, hot_side_factor)
+    return tuple(float(v) for v in terms)
+
+
 class PrecisionReward(gym.Wrapper):
     """The env's reward plus `precision_terms` of the true angle error θ − θ_ref (``info["state"]``,
     ``info["reference"]``) after the step: a ``bonus`` inside ±``tolerance_deg`` and a log-shaped
@@ -213,18 +240,9 @@ class PrecisionReward(gym.Wrapper):
         log_scale_deg: float = 0.5, log_cap_deg: float = 10.0, hot_side_factor: float = 1.0,
     ) -> None:  # fmt: skip
         super().__init__(env)
-        factor = hot_side_factor
-        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not 1.0 <= factor < math.inf:
-            raise ValueError(f"PrecisionReward hot_side_factor must be a finite number >= 1, got {factor!r}")
-        weights = {"bonus": bonus, "log_weight": log_weight}  # >= 0
-        scales = {"tolerance_deg": tolerance_deg, "log_scale_deg": log_scale_deg, "log_cap_deg": log_cap_deg}
-        for name, value in {**weights, **scales}.items():
-            number = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-            if not number or value < 0.0 or (name in scales and value == 0.0):
-                bound = ">= 0" if name in weights else "> 0"
-                raise ValueError(f"PrecisionReward {name} must be a finite number {bound}, got {value!r}")
-        terms = (bonus, tolerance_deg, log_weight, log_scale_deg, log_cap_deg, hot_side_factor)
-        self.terms = tuple(float(v) for v in terms)
+        self.terms = precision_settings(
+            bonus, tolerance_deg, log_weight, log_scale_deg, log_cap_deg, hot_side_factor
+        )
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
