@@ -22,6 +22,7 @@ import yaml
 
 from controllers.policy import ALGOS, ANGLE_HISTORY, ERROR_INTEGRAL, ORACLE_STATE, RESCALE_ACTION
 from sma_gym._io import current_umask
+from training.learners import LEARNERS, SBX_ALGOS
 
 __all__ = [
     "ALGOS",
@@ -72,11 +73,12 @@ def _exponent_floats(value: Any) -> Any:
 def load_hyperparams(
     algo: str, env_id: str, path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
-    """The RL-Zoo entry of ``env_id`` in ``path`` (default ``hyperparams/<algo>.yml``), updated by
-    ``overrides``."""
-    if algo not in ALGOS:
-        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
-    path = HYPERPARAMS_DIR / f"{algo}.yml" if path is None else Path(path)
+    """The RL-Zoo entry of ``env_id`` in ``path`` (default ``hyperparams/<algo>.yml``, for an SBX
+    learner its SB3 twin's, ``sbx_td3``: ``td3.yml``), updated by ``overrides``."""
+    if algo not in LEARNERS:
+        raise ValueError(f"algo must be one of {LEARNERS}, got {algo!r}")
+    default = SBX_ALGOS[algo].lower() if algo in SBX_ALGOS else algo  # sbx_td3 reads td3.yml
+    path = HYPERPARAMS_DIR / f"{default}.yml" if path is None else Path(path)
     table = yaml.safe_load(path.read_text()) or {}
     key = env_id.split(":")[-1]
     if key not in table:

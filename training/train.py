@@ -35,8 +35,9 @@ from typing import Any
 from controllers.policy import RESCALE_ACTION
 from sma_gym._io import atomic_write, write_text
 from training.cli import UsageError, nonnegative_int
+from training.learners import TRAIN_ALGOS, exported, is_off_policy, learner_class, saved_algo
+from training.recipe import Recipe, read_recipe, recipe_names
 from training.rl_common import (
-    ALGOS,
     OBS_WRAPPERS,
     ZooConfig,
     load_hyperparams,
@@ -65,7 +66,9 @@ class TrainConfig:
     n_timesteps: agent steps (None: the YAML's); eval_freq and checkpoint_freq: agent steps between
     evaluations / checkpoints; eval_episodes: episodes per evaluation; vec_env: the training envs,
     "native" (the env id's batched vector env where it has one and the wrapper chain allows it,
-    see `training.sb3_vec_env`) or "dummy" (a DummyVecEnv of scalar envs)."""
+    see `training.sb3_vec_env`) or "dummy" (a DummyVecEnv of scalar envs); recipe: the name of a
+    recipe under ``training/recipes/`` whose RL-Zoo entry replaces the hyperparameter file's
+    (`training.recipe`; algo and env_id are then the recipe's)."""
 
     algo: str
     out: Path
@@ -83,10 +86,11 @@ class TrainConfig:
     verbose: int = 0
     command: str = ""
     vec_env: str = "native"
+    recipe: str | None = None
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.algo not in TRAIN_ALGOS:
+            raise ValueError(f"algo must be one of {TRAIN_ALGOS}, got {self.algo!r}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.obs_wrapper not in OBS_WRAPPERS:
@@ -121,7 +125,10 @@ class TrainResult:
 def resolve(config: TrainConfig) -> tuple[ZooConfig, tuple[tuple[str, dict[str, Any]], ...]]:
     """The parsed YAML entry and the full wrapper chain (the observation wrapper goes just inside
     RescaleAction, i.e. outside the action repeat)."""
-    hp = load_hyperparams(config.algo, config.env_id, config.hyperparams_file, config.hyperparams)
+    if config.recipe is None:
+        hp = load_hyperparams(config.algo, config.env_id, config.hyperparams_file, config.hyperparams)
+    else:
+        hp = {**read_recipe(config.recipe).hyperparams, **dict(config.hyperparams)}
     zoo = ZooConfig.parse(hp)
     chain = [(name, dict(kwargs)) for name, kwargs in zoo.env_wrapper]
     extra = OBS_WRAPPERS[config.obs_wrapper]
@@ -200,7 +207,7 @@ def _spec(config: TrainConfig, chain, vecnormalize, timesteps: int):
     env_kwargs = recorded_env_kwargs(base, nominal)
     base.close()
     return PolicySpec(
-        algo=config.algo,
+        algo=saved_algo(config.algo),
         env_id=config.env_id,
         env_kwargs=env_kwargs,
         wrappers=policy_chain(chain),
@@ -252,7 +259,8 @@ def _callbacks(
     class SaveBest(BaseCallback):
         def _on_step(self) -> bool:
             vn = self.model.get_vec_normalize_env()
-            save_policy(out / "best", self.model, vn, _spec(config, chain, vn, self.model.num_timesteps))
+            spec = _spec(config, chain, vn, self.model.num_timesteps)
+            save_policy(out / "best", exported(self.model, config.algo), vn, spec)
             return True
 
     class RecordEval(BaseCallback):
@@ -359,11 +367,9 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from controllers.policy import algorithm_class
-
     torch.set_num_threads(1)
-    algo_cls = algorithm_class(config.algo)
-    off_policy = config.algo in ("sac", "td3")
+    algo_cls = learner_class(config.algo)
+    off_policy = is_off_policy(config.algo)
     zoo, chain = resolve(config)
     config = with_yaml_env_kwargs(config, zoo)
     check_algo_kwargs(algo_cls, zoo)
@@ -430,7 +436,8 @@ def train(config: TrainConfig, resume: bool = False, force: bool = False) -> Tra
         print(f"\ninterrupted at {model.num_timesteps} steps: saving a checkpoint", file=sys.stderr)
     checkpoints.save(model, off_policy)
     vn = model.get_vec_normalize_env()
-    save_policy(out / "final", model, vn, _spec(config, chain, vn, model.num_timesteps))
+    final_spec = _spec(config, chain, vn, model.num_timesteps)
+    save_policy(out / "final", exported(model, config.algo), vn, final_spec)
     callbacks[0].evaluate_at_end()  # best/ and the evaluation rows are this run's
     env.close()
     eval_env.close()
@@ -454,18 +461,28 @@ def _run_record(config: TrainConfig, zoo: ZooConfig, chain, total: int) -> dict[
 
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--algo", choices=ALGOS, required=True, help="the algorithm (ppo_lstm: sb3-contrib's RecurrentPPO)"
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument(
+        "--recipe",
+        metavar="NAME",
+        help="train a recipe of training/recipes/ (algorithm, env, wrappers, hyperparameters, budget); "
+        "'list' lists them",
     )
-    parser.add_argument("--env", default=DEFAULT_ENV_ID, help=f"registered env id (default {DEFAULT_ENV_ID})")
+    what.add_argument(
+        "--algo",
+        choices=TRAIN_ALGOS,
+        help="the algorithm (ppo_lstm: sb3-contrib's RecurrentPPO; sbx_td3: SBX's TD3 in JAX, "
+        'pip install -e ".[fast-rl]", saved as an SB3 TD3 policy)',
+    )
+    parser.add_argument("--env", help=f"registered env id (default {DEFAULT_ENV_ID}; not with --recipe)")
     parser.add_argument(
         "--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help="env keywords (values read as YAML)"
     )
     parser.add_argument(
         "--obs-wrapper",
         choices=sorted(OBS_WRAPPERS),
-        default="none",
-        help="observation variant: none (the env's), oracle (true state), history (angle/voltage history), "
+        help="observation variant (not with --recipe): none (the env's), oracle (true state), "
+        "history (angle/voltage history), "
         "angle (the last angle and voltage, for ppo_lstm), "
         "integral (the env's plus the integral of θ_ref − θ, see training.rl_wrappers.ErrorIntegral)",
     )
@@ -473,7 +490,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML entry"
     )
     parser.add_argument(
-        "--hyperparams-file", type=Path, help="YAML file (default training/hyperparams/<algo>.yml)"
+        "--hyperparams-file",
+        type=Path,
+        help="YAML file (default training/hyperparams/<algo>.yml; not with --recipe)",
     )
     parser.add_argument("-n", "--n-timesteps", type=int, help="agent steps (default: the YAML's n_timesteps)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
@@ -486,7 +505,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     again = parser.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     again.add_argument("--force", action="store_true", help="clear the earlier run in --out and start afresh")
-    parser.add_argument("--eval-freq", type=int, default=20_000, help="agent steps between evaluations")
+    parser.add_argument(
+        "--eval-freq", type=int, help="agent steps between evaluations (default the recipe's, else 20000)"
+    )
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
     parser.add_argument(
@@ -500,29 +521,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
 
 
+def _recipe_of(args: argparse.Namespace) -> Recipe | None:
+    """The recipe that ``--recipe`` names (None: ``--algo``); `UsageError` for an unknown one or
+    for options that a recipe sets itself."""
+    if args.recipe is None:
+        return None
+    clash = [flag for flag, value in (("--env", args.env), ("--obs-wrapper", args.obs_wrapper),
+             ("--hyperparams-file", args.hyperparams_file)) if value is not None]  # fmt: skip
+    if clash:
+        raise UsageError(
+            f"--recipe {args.recipe} sets the env, wrappers and hyperparameters: drop {', '.join(clash)}"
+        )
+    try:
+        return read_recipe(args.recipe)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """The `TrainConfig` of the command line, its hyperparameter entry read and checked: what the
-    user got wrong (a value, an env id without an entry, a missing file) raises `UsageError`."""
-    env_id = args.env.split(":")[-1]
-    out = args.out or Path("runs") / f"{args.algo}-{env_id}-{args.obs_wrapper}-s{args.seed}"
+    user got wrong (a value, an env id without an entry, a missing file, an unknown recipe)
+    raises `UsageError`."""
+    recipe = _recipe_of(args)
+    algo = args.algo if recipe is None else recipe.algo
+    env_id = (args.env or DEFAULT_ENV_ID) if recipe is None else recipe.env_id
+    env_id = env_id.split(":")[-1]
+    obs_wrapper = args.obs_wrapper or "none"
+    eval_freq = args.eval_freq or (recipe.eval_freq if recipe is not None else None) or 20_000
+    name = f"{algo}-{env_id}-{obs_wrapper}" if recipe is None else recipe.name
+    out = args.out or Path("runs") / f"{name}-s{args.seed}"
     try:
+        learner_class(algo)  # a missing optional learner (SBX) is the user's to install
         config = TrainConfig(
-            algo=args.algo,
+            algo=algo,
             out=out,
             env_id=env_id,
             env_kwargs=dict(parse_assignment(a) for a in args.env_kwargs),
-            obs_wrapper=args.obs_wrapper,
+            obs_wrapper=obs_wrapper,
             hyperparams=dict(parse_assignment(a) for a in args.hyperparams),
             hyperparams_file=args.hyperparams_file,
             n_timesteps=args.n_timesteps,
             seed=args.seed,
-            eval_freq=args.eval_freq,
+            eval_freq=eval_freq,
             eval_episodes=args.eval_episodes,
             checkpoint_freq=args.checkpoint_freq,
             progress_bar=not args.no_progress,
             verbose=args.verbose,
             vec_env=args.vec_env,
             command="sma-gym train " + shlex.join(sys.argv[2:]) if sys.argv[1:2] == ["train"] else "",
+            recipe=None if recipe is None else recipe.name,
         )
         zoo, _ = resolve(config)
         merged = with_yaml_env_kwargs(config, zoo)
@@ -548,11 +595,26 @@ def copy_policy(src: Path, dst: Path) -> None:
     replace_folder(dst, lambda tmp: [shutil.copyfile(src / n, tmp / n) for n in names])
 
 
+def list_recipes() -> str:
+    """``--recipe list``: one line per recipe, its name and description."""
+    recipes = [read_recipe(name) for name in recipe_names()]
+    width = max(len(r.name) for r in recipes)
+    return "\n".join(f"{r.name:<{width}}  {r.algo:<8} {r.description}" for r in recipes) + "\n"
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.recipe == "list":
+        print(list_recipes(), end="")
+        return 0
     config = config_from_args(args)
     result = train(config, resume=args.resume, force=args.force)
+    what = (
+        f"recipe {config.recipe}"
+        if config.recipe
+        else f"{config.algo} on {config.env_id} ({config.obs_wrapper})"
+    )
     print(
-        f"{config.algo} on {config.env_id} ({config.obs_wrapper}): {result.num_timesteps} agent steps in "
+        f"{what}: {result.num_timesteps} agent steps in "
         f"{result.wall_seconds:.0f} s, best evaluation return {result.best_mean_reward:.1f}"
     )
     print(f"run folder: {result.out}  (its best policy: sma-gym evaluate {shlex.quote(str(result.out))})")
