@@ -72,3 +72,15 @@ def test_other_chains_fall_back(order):
     kwargs = dict(chain)
     other = [(name, kwargs.get(name, {})) for name in order]
     assert native_vec_env(ENV_ID, 2, env_kwargs, other) is None
+
+
+@pytest.mark.parametrize("n_envs, kind", [(1, "DummyVecEnv"), (2, "NativeVecEnv")])
+def test_train_keeps_one_env_of_this_chain_scalar(tmp_path, n_envs, kind):
+    """One env of td3_integral.yml's chain stays a DummyVecEnv (its episodes the scalar env's even
+    after a termination inside a repeat: the shipped policy's command gives that policy)."""
+    from training.train import TrainConfig, _vec_env
+
+    env_kwargs, chain = integral_recipe()
+    config = TrainConfig(algo="td3", out=tmp_path, env_id=ENV_ID, env_kwargs=env_kwargs)
+    venv = _vec_env(config, chain, n_envs, native=True)
+    assert type(venv).__name__ == kind and venv.num_envs == n_envs

@@ -55,6 +55,11 @@ RUN_FILE = "run.json"  # every run folder holds it: what --force is allowed to c
 TRAINING_ONLY_WRAPPERS = ("training.rl_wrappers.PrecisionReward",)  # reward only: not in the policy
 TRAINING_ONLY_ENV_KWARGS = ("randomize",)  # the training plants' box: the policy records the nominal env
 VEC_ENVS = ("native", "dummy")
+# with one env, chains holding these keep the DummyVecEnv: the vector env buys one env nothing
+# (benchmarks/bench_learners.py), and the DummyVecEnv's episodes are the scalar env's exactly, also
+# after an episode that terminates inside a repeat, so td3_integral.yml's seed 4 gives the shipped
+# td3_integral_ekfui
+DUMMY_AT_ONE_ENV = ("training.rl_wrappers.PrecisionReward", "training.rl_wrappers.ErrorIntegral")
 
 
 @dataclass(frozen=True)
@@ -159,11 +164,12 @@ def nominal_env_kwargs(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
 def _vec_env(config: TrainConfig, chain, n_envs: int, native: bool = False):
     """``n_envs`` copies of the wrapped env: the env id's native vector env (see
     `training.sb3_vec_env.native_vec_env`) when ``native`` and the chain allows it, else a
-    ``DummyVecEnv`` of Monitor-wrapped scalar envs."""
+    ``DummyVecEnv`` of Monitor-wrapped scalar envs (also for one env with a wrapper of
+    `DUMMY_AT_ONE_ENV`)."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    if native:
+    if native and (n_envs > 1 or not any(name in DUMMY_AT_ONE_ENV for name, _ in chain)):
         from training.sb3_vec_env import native_vec_env
 
         venv = native_vec_env(config.env_id, n_envs, config.env_kwargs, chain)
