@@ -2,7 +2,8 @@
 # SBX's TD3 (JAX; pip install -e ".[fast-rl]") on 16 arms of the native vector env, 4 gradient
 # steps per vector step (a replay ratio of 0.25 gradient steps per transition, td3_integral's is
 # 1), a 3× replay buffer, 1 M agent steps. Saved as an SB3 TD3 policy (training.learners.exported).
-#   sma-gym train --recipe fast --seed 0
+# The `fast` recipe's learner on 16 envs at twice its replay ratio.
+#   sma-gym train --recipe fast16 --seed 0
 description: SBX TD3 (JAX) on 16 native envs, replay ratio 0.25, 1 M agent steps; td3_integral's env and wrappers
 algo: sbx_td3
 env: SMAArmEstimated-v0
