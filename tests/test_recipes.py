@@ -134,3 +134,14 @@ def test_the_export_keeps_the_sbx_actor():
     ours, theirs = sb3.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5)
     assert sb3.num_timesteps == model.num_timesteps
+
+
+def test_without_sbx_the_fast_recipe_says_what_to_install(monkeypatch, capsys, tmp_path):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "sbx", None)  # import sbx raises ImportError
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--recipe", "fast", "--out", str(tmp_path / "run")])
+    assert exit_info.value.code == 2
+    assert 'pip install -e ".[fast-rl]"' in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
