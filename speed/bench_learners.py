@@ -1,7 +1,7 @@
 """Learning throughput of each learner on the env and wrapper chain of td3_integral.yml.
 
-Usage: ``PYTHONPATH=. python benchmarks/bench_learners.py [--budget 10000] [--repeats 3]
-[--only NAME ...] [--out benchmarks/learners]``; ``--quick`` runs a small version (for the tests).
+Usage: ``PYTHONPATH=. python speed/bench_learners.py [--budget 10000] [--repeats 3]
+[--only NAME ...] [--out speed/learners]``; ``--quick`` runs a small version (for the tests).
 
 Every option trains on ``SMAArmEstimated-v0`` with ``training/hyperparams/td3_integral.yml``'s env
 keywords (the ±20 % randomize box) and chain (PrecisionReward, ActionRepeat 10, ErrorIntegral,
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--quick", action="store_true", help="a small run (tests): 300 steps, rows 1 and 3, once"
     )
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "learners")
+    parser.add_argument("--out", type=Path, default=ROOT / "speed" / "learners")
     args = parser.parse_args(argv)
     if args.quick:
         args.budget, args.repeats, args.only = 300, 1, args.only or [1, 3]
@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> dict:
                 print(f"  {option.name}: {rates[option.name][-1]:,.0f} agent steps/s", file=sys.stderr)
     reference = statistics.median(rates[options[0].name])
     results: dict = {
-        "command": "python benchmarks/bench_learners.py "
+        "command": "python speed/bench_learners.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
         "budget": args.budget,

@@ -1,4 +1,4 @@
-"""benchmarks/bench_learners.py --quick: the table and the JSON, the first row the reference."""
+"""speed/bench_learners.py --quick: the table and the JSON, the first row the reference."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("stable_baselines3")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "speed"))
 
 import bench_learners
 

@@ -20,7 +20,7 @@ __all__ = [
 ]  # fmt: skip
 
 SBX_ALGOS = {"sbx_td3": "TD3", "sbx_sac": "SAC", "sbx_crossq": "CrossQ"}  # name: the sbx class
-LEARNERS = (*ALGOS, *SBX_ALGOS)  # what learner_class builds (benchmarks/bench_learners.py)
+LEARNERS = (*ALGOS, *SBX_ALGOS)  # what learner_class builds (speed/bench_learners.py)
 EXPORTED_ALGO = {"sbx_td3": "td3"}  # the SB3 algorithm a saved policy of an SBX learner records
 TRAIN_ALGOS = (*ALGOS, *EXPORTED_ALGO)  # what sma-gym train trains: each gives a loadable policy folder
 OFF_POLICY = ("sac", "td3", *SBX_ALGOS)

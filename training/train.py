@@ -56,7 +56,7 @@ TRAINING_ONLY_WRAPPERS = ("training.rl_wrappers.PrecisionReward",)  # reward onl
 TRAINING_ONLY_ENV_KWARGS = ("randomize",)  # the training plants' box: the policy records the nominal env
 VEC_ENVS = ("native", "dummy")
 # with one env, chains holding these keep the DummyVecEnv: the vector env buys one env nothing
-# (benchmarks/bench_learners.py), and the DummyVecEnv's episodes are the scalar env's exactly, also
+# (speed/bench_learners.py), and the DummyVecEnv's episodes are the scalar env's exactly, also
 # after an episode that terminates inside a repeat, so td3_integral.yml's seed 4 gives the shipped
 # td3_integral_ekfui
 DUMMY_AT_ONE_ENV = ("training.rl_wrappers.PrecisionReward", "training.rl_wrappers.ErrorIntegral")
