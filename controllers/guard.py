@@ -25,7 +25,9 @@ Zero volts always lowers T_hi, so the cap is always feasible. The guard assumes 
 starts with the wire at ambient (the env's reset), the latent heat of the martensite that the
 angle cannot see (ξ < 0.05) added to the anchor.
 
-`VectorThermalGuard` is the same guard for the N arms of a vector env (a Gymnasium
+`ThermalGuardWrapper` puts the guard around an env instead (a Gymnasium ``ActionWrapper``: any
+action it is given, an RL agent's during training included, is capped) and `VectorThermalGuard`
+is the same guard for the N arms of a vector env (a Gymnasium
 ``VectorWrapper``: it caps the actions it is given, arm by arm, in a few array operations per
 step), equal to N `ThermalGuard` bit for bit, across autoresets.
 """
@@ -45,7 +47,14 @@ from controllers.base import read_measured_angle, unwrapped_params, voltage_acti
 from sma_gym.model_terms import SLOT, heating_curve_temperature
 from sma_gym.params import SMAArmParams
 
-__all__ = ["DEFAULT_GUARD", "ThermalGuard", "UncertaintyBox", "VectorThermalGuard", "guarded"]
+__all__ = [
+    "DEFAULT_GUARD",
+    "ThermalGuard",
+    "ThermalGuardWrapper",
+    "UncertaintyBox",
+    "VectorThermalGuard",
+    "guarded",
+]
 
 DEFAULT_GUARD = "default"  # the ``guard`` value of every builder: the default UncertaintyBox
 
@@ -365,4 +374,47 @@ class VectorThermalGuard(gym.vector.VectorWrapper):
         info = dict(info)
         info["guard_bound"], info["guard_acted"] = self.bound.copy(), acted
         info["_guard_bound"] = info["_guard_acted"] = np.ones(n, dtype=bool)
+        return obs, reward, terminated, truncated, info
+
+
+class _Requested:
+    """The controller inside `ThermalGuardWrapper`'s guard: it requests the action it was given."""
+
+    def __init__(self) -> None:
+        self.action = np.zeros(1, dtype=np.float32)
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, observation, info) -> np.ndarray:
+        return self.action
+
+
+class ThermalGuardWrapper(gym.Wrapper):
+    """The thermal guard around an env of the `SMAArm-v0` family: ``step`` caps the action it is
+    given as `ThermalGuard` caps a controller's (the same object inside, ``guard``), so that an
+    RL agent trains and acts under it. ``box`` and ``temperature_limit`` as `ThermalGuard`. Each
+    step's info gains ``"guard_bound"`` (°C, the certified bound at the end of the period),
+    ``"guard_acted"`` (whether the action was capped) and ``"guard_requested"`` (V)."""
+
+    def __init__(self, env, box: UncertaintyBox | None = None, temperature_limit: float | None = None):
+        super().__init__(env)
+        self.guard = ThermalGuard.from_env(_Requested(), env, box=box, temperature_limit=temperature_limit)
+        self._last = None
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.guard.reset(seed=seed)
+        self._last = (obs, info)
+        return obs, info
+
+    def step(self, action):
+        if self._last is None:
+            raise RuntimeError("ThermalGuardWrapper.step() called before reset(); call reset() first")
+        self.guard.controller.action = action
+        applied = self.guard.act(*self._last)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        info["guard_bound"], info["guard_acted"] = self.guard.bound, self.guard.acted
+        info["guard_requested"] = self.guard.requested
+        self._last = (obs, info)
         return obs, reward, terminated, truncated, info

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from controllers.guard import ThermalGuard, UncertaintyBox, VectorThermalGuard
+from controllers.guard import ThermalGuard, ThermalGuardWrapper, UncertaintyBox, VectorThermalGuard
 
 
 class Replay:
@@ -73,3 +73,29 @@ def test_vector_guard_refuses_what_the_scalar_guard_refuses():
     vec = gym.make_vec("sma_gym:SMAArm-v0", num_envs=2, vectorization_mode="vector_entry_point")
     with pytest.raises(ValueError, match="warmest room"):
         VectorThermalGuard(vec, temperature_limit=30.0)
+
+
+def test_guard_wrapper_caps_any_action_and_reports_it():
+    """Around the env, full power requested every step: the wire stays at or below T_max, the
+    info says the guard acted and with which bound; the applied voltages are those of a
+    ThermalGuard around a controller that requests the same."""
+    kw = {"task": "hold", "terminate_on_over_temperature": False, "max_episode_steps": 1500}
+    wrapped = ThermalGuardWrapper(gym.make("sma_gym:SMAArm-v0", **kw))
+    plain = gym.make("sma_gym:SMAArm-v0", **kw)
+    guard = ThermalGuard.from_env(Replay(), plain)
+    _, info = wrapped.reset(seed=2)
+    pair = plain.reset(seed=2)
+    guard.reset()
+    full = np.array([5.0], dtype=np.float32)
+    acted, peak = 0, -np.inf
+    for _ in range(1500):
+        _, _, _, _, info = wrapped.step(full)
+        guard.controller.next = 5.0
+        obs, _, _, _, plain_info = plain.step(guard.act(*pair))
+        pair = (obs, plain_info)
+        assert info["voltage"] == plain_info["voltage"] and info["guard_bound"] == guard.bound
+        acted += info["guard_acted"]
+        peak = max(peak, info["state"][2])
+    assert peak <= plain.unwrapped.params.T_max and acted > 100 and info["guard_requested"] == 5.0
+    with pytest.raises(RuntimeError, match="before reset"):
+        ThermalGuardWrapper(gym.make("sma_gym:SMAArm-v0")).step(full)
