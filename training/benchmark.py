@@ -90,11 +90,19 @@ def make_env(scenario, env_id: str = "sma_gym:SMAArmEstimated-v0", **kwargs):
     return gym_make(env_id, **kw)
 
 
+def policy_env_keywords(policy, overridden) -> tuple[str, dict]:
+    """(env id, keywords) of a saved policy's own env: its id and keywords (its observer tuning
+    among them) less those in ``overridden`` (and its length where ``overridden`` sets one)."""
+    skip = set(overridden)
+    if skip & {"episode_seconds", "max_episode_steps"}:
+        skip |= {"episode_seconds", "max_episode_steps"}
+    own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in skip}
+    return (policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id), own
+
+
 def policy_env(policy, scenario):
-    """The scenario's env for a saved policy: the policy's own env id and keywords (its observer
-    tuning among them), except those the scenario sets."""
-    own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in scenario_env_kwargs(scenario)}
-    env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
+    """The scenario's env for a saved policy: its own env and keywords, except those the scenario sets."""
+    env_id, own = policy_env_keywords(policy, scenario_env_kwargs(scenario))
     return make_env(scenario, env_id=env_id, **own)
 
 
@@ -121,22 +129,28 @@ def build_controller(name: str, scenario, policies: str | Path | None = None, gu
     """(controller, env) for a job: the controller designed on the nominal model, or the saved
     policy ``rl-<name>`` of the folder ``policies`` (None: ``POLICY_DIR``); under its thermal
     guard unless ``guard`` is False."""
-    import controllers
-    from controllers.guard import DEFAULT_GUARD
-
     if name.startswith(RL_PREFIX):
-        root = POLICY_DIR if policies is None else Path(policies)
-        folder = policy_folders(root).get(name)
-        if folder is None:
-            raise ValueError(f"no saved policy {name!r} under {root}")
-        import torch
-
-        torch.set_num_threads(1)
-        policy = controllers.PolicyController.load(folder, guard=DEFAULT_GUARD if guard else None)
+        policy = load_policy(name, policies, guard)
         return policy, policy_env(policy, scenario)
     if name not in CLASSIC:
         raise ValueError(f"unknown controller {name!r}; expected one of {CLASSIC} or {RL_PREFIX}<policy>")
     return designed_controller(name, guard), make_env(scenario)
+
+
+def load_policy(name: str, policies: str | Path | None = None, guard: bool = True):
+    """The saved policy ``rl-<name>`` of the folder ``policies`` (None: ``POLICY_DIR``), torch on
+    one thread, under its thermal guard unless ``guard`` is False."""
+    import controllers
+    from controllers.guard import DEFAULT_GUARD
+
+    root = POLICY_DIR if policies is None else Path(policies)
+    folder = policy_folders(root).get(name)
+    if folder is None:
+        raise ValueError(f"no saved policy {name!r} under {root}")
+    import torch
+
+    torch.set_num_threads(1)
+    return controllers.PolicyController.load(folder, guard=DEFAULT_GUARD if guard else None)
 
 
 @functools.cache

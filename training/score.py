@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -70,34 +69,26 @@ def _controller_and_env(run: LevelRun):
     if run.controller == ZERO:
         return ZeroVoltage(), make_env("sma_gym:SMAArmEstimated-v0", **level)
     if run.controller.startswith(benchmark.RL_PREFIX):
-        import controllers
-
-        root = benchmark.POLICY_DIR if run.policies is None else Path(run.policies)
-        folder = benchmark.policy_folders(root)[run.controller]
-        policy = controllers.PolicyController.load(folder, guard="default" if run.guard else None)
-        own = {k: v for k, v in policy.spec.env_kwargs.items() if k not in level and k != "max_episode_steps"}
-        env_id = policy.env_id if ":" in policy.env_id else "sma_gym:" + policy.env_id
+        policy = benchmark.load_policy(run.controller, run.policies, run.guard)
+        env_id, own = benchmark.policy_env_keywords(policy, level)
         return policy, make_env(env_id, **own, **level)
     law = benchmark.designed_controller(run.controller, run.guard)
     return law, make_env("sma_gym:SMAArmEstimated-v0", **level)
 
 
 def run_level(run: LevelRun) -> dict:
-    """``{"rmse_deg": [...], "peak_T_C": [...], "over_T_max": [...]}``, one entry per episode."""
+    """``{"rmse_deg": [...], "peak_T_C": [...], "over_T_max": [...]}``, one entry per episode
+    (`training.runner.run_episode` and the benchmark's RMSE, `training.metrics.rmse_deg`)."""
+    from training.metrics import rmse_deg
+    from training.runner import run_episode
+
     controller, env = _controller_and_env(run)
     out = {"rmse_deg": [], "peak_T_C": [], "over_T_max": []}
     for episode in range(run.episodes):
-        obs, info = env.reset(seed=run.seed + episode)
-        controller.reset(seed=run.seed + episode)
-        errors, peak, hot, done = [], -math.inf, False, False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(controller.act(obs, info))
-            errors.append(info["state"][0] - info["reference"])
-            peak, hot = max(peak, info["state"][2]), hot or bool(info["over_temperature"])
-            done = terminated or truncated
-        out["rmse_deg"].append(math.degrees(math.sqrt(float(np.mean(np.square(errors))))))
-        out["peak_T_C"].append(float(peak))
-        out["over_T_max"].append(hot)
+        traj = run_episode(env, controller, run.seed + episode)
+        out["rmse_deg"].append(rmse_deg(traj))
+        out["peak_T_C"].append(float(traj.T.max()))
+        out["over_T_max"].append(bool((env.unwrapped.episode_params.T_max < traj.T).any()))
     env.close()
     return out
 
