@@ -254,6 +254,11 @@ class Estimator:
         """The covariance a reset starts with (n×n SI): diag of the tuning's ``P0``."""
         return np.diag(np.asarray(self.tuning.P0, dtype=np.float64))
 
+    def joule_resistance_factor(self) -> float:
+        """R/R_M that this filter's Joule term V²/(R_M · factor) applies at its present state: 1
+        for a model without ξ (its Joule term uses R_M); the hybrid EKF's is R(ξ̂)/R_M."""
+        return 1.0
+
     def reset(self, x0: Sequence[float] | None = None, P0: np.ndarray | None = None) -> np.ndarray:
         """Restart at ``x0`` (SI ``[θ, ω, T, σ]``; default the cold equilibrium of the observer's
         params) with covariance ``P0`` (n×n SI; default :meth:`default_covariance`), d̂ = 0.

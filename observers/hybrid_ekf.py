@@ -23,6 +23,7 @@ from observers.estimators import Estimator, KalmanTuning, _positive, substep_cou
 from observers.kernel import FilterKernel, FilterState
 from sma_gym import model
 from sma_gym.model import rebase_memories
+from sma_gym.model_terms import resistance_factor
 
 __all__ = ["HYBRID_FIELDS", "HybridEKF", "HybridTuning", "hybrid_state"]
 
@@ -132,6 +133,11 @@ class HybridEKF(Estimator):
         x[: hybrid.N_PLANT_STATES] = self.params.cold_state()
         x[hybrid.HEAT_GAIN] = x[hybrid.LOSS_GAIN] = 1.0
         return x
+
+    def joule_resistance_factor(self) -> float:
+        """R(ξ̂)/R_M at the present ξ̂ (clipped to [0, 1]), as the filter's Joule term applies it."""
+        xi = float(self.state.x[hybrid.MARTENSITE] * self.kernel.state_scale[hybrid.MARTENSITE])
+        return float(resistance_factor(min(max(xi, 0.0), 1.0), self.kernel.constants[2]))
 
     def martensite_at(self, temperature: float, stress: float) -> float:
         """ξ on the major heating curve (docs/model.md §2, ξ_M = 1) at T (°C) and σ (Pa): the

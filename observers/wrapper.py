@@ -24,11 +24,11 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from observers import hybrid, kernel
+from observers import kernel
 from observers.estimators import ESTIMATORS, make_estimator
 from observers.kernel import OBS_HIGH, OBS_LOW
 from sma_gym.env import SMAArmEnv
-from sma_gym.model_terms import SLOT, resistance_factor
+from sma_gym.model_terms import SLOT
 from sma_gym.params import SMAArmParams
 
 __all__ = [
@@ -145,24 +145,18 @@ class EstimatedStateWrapper(gym.Wrapper):
         # Python floats (the float32 measurement and reference exactly): the types it was compiled for
         y, reference, voltage = obs.item(0), obs.item(1), float(info["voltage"])
         if self._power_model is not None:
-            self._use_measured_resistance(obs.item(2), x)
+            self._use_measured_resistance(obs.item(2))
         event = self._step_observe_into(x, P, memory, y, voltage, reference, self._constants, out)
         if event == kernel.EVENT_BAD_INPUT:
             raise ValueError(f"the measured angle must be finite, got {obs[0]!r}")
         self.observer.last_event = event
         return observation, reward, terminated, truncated, self._add_info(info, y, estimate, std, event)
 
-    def _use_measured_resistance(self, resistance: float, x: np.ndarray) -> None:
-        """Set the observer's 1/R_M so that its Joule term V²/(R_M f(ξ̂)) is V²/R_measured: f(ξ̂)
-        for an estimator that carries ξ (the hybrid EKF), 1 for those whose Joule term has none."""
-        if not resistance > 0.0:  # a reading clipped at 0 Ω: keep the last one
-            return
-        model = self._power_model
-        factor = 1.0
-        if self.observer_name == "hybrid_ekf":
-            xi = float(x[hybrid.MARTENSITE] * self.observer.kernel.state_scale[hybrid.MARTENSITE])
-            factor = resistance_factor(min(max(xi, 0.0), 1.0), model)
-        model[SLOT.INV_R] = factor / resistance
+    def _use_measured_resistance(self, resistance: float) -> None:
+        """Set the observer's 1/R_M so that its Joule term V²/(R_M f) is V²/R_measured, f its
+        `Estimator.joule_resistance_factor`."""
+        if resistance > 0.0:  # a reading clipped at 0 Ω: keep the last one
+            self._power_model[SLOT.INV_R] = self.observer.joule_resistance_factor() / resistance
 
     @staticmethod
     def _add_info(info: dict[str, Any], measured_angle: float, estimate: np.ndarray, std: np.ndarray, event):
