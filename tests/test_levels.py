@@ -27,6 +27,7 @@ def test_levels_draw_their_plants_and_carry_their_disturbances(level, spread):
     ratios = np.array(drawn)
     assert (ratios >= 1 - spread - 1e-12).all() and (ratios <= 1 + spread + 1e-12).all()
     assert ratios.std(axis=0).min() > spread / 4  # every field is drawn
+    assert (ratios.max(axis=0) - ratios.min(axis=0)).min() > spread  # over the whole box
     assert env.spec.max_episode_steps == 5000
 
 

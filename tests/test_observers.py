@@ -363,6 +363,7 @@ def test_only_the_hybrid_ekf_band_holds_the_true_temperature_under_thermal_misma
     assert not summary["ekf-ui"]["calibrated"] and summary["ekf-ui"]["worst_cover_T"] < 0.2
     assert summary["ekf-ui"]["worst_nees_T"] > 100.0
     assert summary["hybrid"]["calibrated"] and summary["hybrid"]["worst_nees_T"] < 2.0
+    assert summary["hybrid"]["worst_cover_T"] < 1.0  # an honest 2σ band misses some steps
 
 
 @pytest.mark.parametrize("n", [4, 5])
